@@ -1,0 +1,135 @@
+"""What every Adroit task shares: model, backend, action mapping, step loop, reset_to, render.
+
+A task subclasses :class:`AdroitTask` and provides the scene (``build_spec``), the initial
+state distribution (``sample_init``), and ``observe``/``evaluate`` (obs, reward terms,
+success): pure JAX functions of the physics state, identical for both backends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from envs import physics as physics_lib
+from envs import scene
+from envs.base import State
+
+
+class AdroitTask:
+    """Base class of the Adroit tasks (static data + pure ``reset``/``step``).
+
+    Subclasses set ``self.sensors`` while building the spec and implement
+    ``build_spec() -> MjSpec``, ``sample_init(key) -> (qpos [nq], qvel [nv], mocap_pos
+    [nmocap, 3])``, ``observe(phys, info) -> obs`` and ``evaluate(phys, info) -> (reward,
+    metrics)``.
+    """
+
+    cfg: Any
+
+    def __init__(self, cfg: Any):
+        self.cfg = cfg
+        spec = self.build_spec()
+        model = spec.compile()
+        physics_lib.apply_options(model, cfg.physics)
+        self.mj_model = model
+        self.backend = physics_lib.make_backend(model, cfg.physics)
+        lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+        self._ctrl_mid = jnp.asarray((lo + hi) / 2, jnp.float32)
+        self._ctrl_half = jnp.asarray((hi - lo) / 2, jnp.float32)
+        self._init = physics_lib.initial_state(model)
+        self.palm_site = model.site(scene.PALM_SITE).id
+        obs = jax.eval_shape(lambda: self.observe(self._init, self._empty_info()))
+        self._observation_size = int(obs.shape[-1])
+
+    # ----- contract --------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self._observation_size
+
+    @property
+    def action_size(self) -> int:
+        return int(self.mj_model.nu)
+
+    @property
+    def horizon(self) -> int:
+        return int(self.cfg.horizon)
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def action_to_ctrl(self, action: jax.Array) -> jax.Array:
+        """``[.., 30]`` normalised action -> actuator ctrl (DexMV: clip, mid + a * half range)."""
+        return self._ctrl_mid + jnp.clip(action, -1.0, 1.0) * self._ctrl_half
+
+    def ctrl_to_action(self, ctrl: jax.Array) -> jax.Array:
+        """Inverse of :meth:`action_to_ctrl` without clipping."""
+        return (ctrl - self._ctrl_mid) / self._ctrl_half
+
+    def _empty_info(self) -> dict:
+        return {"steps": jnp.zeros((), jnp.int32), "truncation": jnp.zeros(())}
+
+    def _start(self, phys: physics_lib.PhysicsState, info: dict) -> State:
+        phys = self.backend.forward(phys)
+        obs = self.observe(phys, info)
+        _, metrics = self.evaluate(phys, info)
+        return State(physics=phys, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                     metrics=jax.tree.map(jnp.zeros_like, metrics), info=info)
+
+    def reset(self, key: jax.Array) -> State:
+        """Samples an initial state (DexMV's reset distribution by default)."""
+        qpos, qvel, mocap_pos = self.sample_init(key)
+        return self.reset_to(key, qpos, qvel, mocap_pos)
+
+    def reset_to(self, key: jax.Array, qpos: jax.Array, qvel: jax.Array | None = None,
+                 mocap_pos: jax.Array | None = None) -> State:
+        """Starts an episode from a given simulator state (demo replay, recorded evaluation).
+
+        Args:
+          key: unused by the built-in tasks; kept so resets share one signature.
+          qpos: ``[nq]``; qvel: ``[nv]`` (zeros if None).
+          mocap_pos: ``[nmocap, 3]`` task markers (relocate: the target), model default if None.
+        """
+        del key
+        m = self.mj_model
+        qpos = jnp.asarray(qpos, jnp.float32)
+        if qpos.shape[-1] != m.nq:
+            raise ValueError(f"qpos has {qpos.shape[-1]} entries, the model has nq={m.nq}")
+        qvel = jnp.zeros(qpos.shape[:-1] + (m.nv,)) if qvel is None else jnp.asarray(qvel, jnp.float32)
+        if qvel.shape[-1] != m.nv:
+            raise ValueError(f"qvel has {qvel.shape[-1]} entries, the model has nv={m.nv}")
+        if mocap_pos is None:
+            mocap_pos = self._init.mocap_pos
+        mocap_pos = jnp.asarray(mocap_pos, jnp.float32).reshape(qpos.shape[:-1] + (m.nmocap, 3))
+        phys = self._init.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos)
+        return self._start(phys, self._empty_info())
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control step: ``substeps`` physics steps with the same ctrl (100 Hz)."""
+        phys = self.backend.step(state.physics, self.action_to_ctrl(action))
+        steps = state.info["steps"] + 1
+        truncation = (steps >= self.horizon).astype(jnp.float32)
+        info = dict(state.info, steps=steps, truncation=truncation)
+        obs = self.observe(phys, info)
+        reward, metrics = self.evaluate(phys, info)
+        return state.replace(physics=phys, obs=obs, reward=reward, done=truncation,
+                             metrics=metrics, info=info)
+
+    # ----- rendering -------------------------------------------------------------------
+    def render(self, physics: physics_lib.PhysicsState, *, width: int = 320, height: int = 240,
+               camera: str | int | None = None) -> np.ndarray:
+        """RGB frames ``[T, H, W, 3]`` (uint8) of physics states with a leading time axis.
+
+        Headless: set ``MUJOCO_GL=egl`` (GPU) or ``osmesa`` (CPU) before importing mujoco.
+        """
+        from envs import render as render_lib
+
+        return render_lib.render_states(self.mj_model, physics, width=width, height=height,
+                                        camera=camera)
+
+

@@ -1,0 +1,321 @@
+"""Swappable physics backends behind one functional API.
+
+Both backends advance the same :class:`PhysicsState` and fill the same ``sensordata``
+(the scene declares its sensors: palm position, object pose, hand-object contact, ...),
+so task logic (obs, reward, reset, success) is written once, in JAX, on top of either.
+
+* ``native``: MuJoCo C through ``jax.pure_callback`` inside the jitted program. Under
+  ``jax.vmap`` the callback receives the whole batch at once (``vmap_method="broadcast_all"``)
+  and runs it with ``mujoco.rollout`` on a thread pool. The CPU default: on 2 CPU cores it is
+  30-100x faster than MJX for the Adroit scene. Not differentiable.
+* ``mjx``: MuJoCo XLA (JAX implementation). For GPUs, gradients and parity checks.
+
+Only ``qpos, qvel, mocap_pos, mocap_quat, time, qacc_warmstart`` persist between steps:
+everything else MuJoCo recomputes from them, which makes the two backends interchangeable
+and lets ``reset_to`` start from any recorded simulator state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import threading
+from typing import Any, Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+
+BACKENDS = ("native", "mjx")
+
+_HOST_STACK_BYTES = 64 << 20
+_host_executor = None
+_host_executor_lock = threading.Lock()
+
+
+def _on_host_thread(fn, *args):
+    """Runs ``fn`` on a dedicated thread with a large stack and waits for it.
+
+    XLA's CPU callback threads have small stacks; MuJoCo's collision and solver code
+    overflowed them (segfaults inside ``lax.scan``), so host physics runs on our own thread.
+    """
+    global _host_executor
+    if _host_executor is None:
+        with _host_executor_lock:
+            if _host_executor is None:
+                import concurrent.futures
+
+                old = threading.stack_size(_HOST_STACK_BYTES)
+                try:
+                    ex = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mujoco-host")
+                    ex.submit(lambda: None).result()  # start the thread while the size is set
+                finally:
+                    threading.stack_size(old)
+                _host_executor = ex
+    return _host_executor.submit(fn, *args).result()
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsConfig:
+    """Simulator settings shared by both backends.
+
+    ``iterations``/``ls_iterations`` of ``None`` pick the backend's default: native uses
+    MuJoCo's (20 / 50); MJX uses 4 / 6, which on the Adroit scene keeps contacts stable
+    while stepping ~3-10x faster than the defaults (stack_and_assets.md section 6).
+    Set them explicitly (and ``noslip_iterations=0``) when comparing backends.
+    """
+
+    backend: str = "native"
+    timestep: float = 0.002
+    substeps: int = 5
+    solver: str = "newton"  # MJX supports newton and cg; DexMV used PGS, which MJX rejects
+    cone: str = "elliptic"
+    iterations: int | None = None
+    ls_iterations: int | None = None
+    noslip_iterations: int = 0
+    nthread: int = 0  # native: worker threads, 0 = all CPU cores
+
+
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG,
+            "pgs": mujoco.mjtSolver.mjSOL_PGS}
+_CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+
+
+def apply_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
+    """Writes the solver options of ``cfg`` into ``model`` (in place) and returns it."""
+    if cfg.backend not in BACKENDS:
+        raise ValueError(f"unknown physics backend {cfg.backend!r}; valid: {list(BACKENDS)}")
+    if cfg.solver not in _SOLVERS:
+        raise ValueError(f"unknown solver {cfg.solver!r}; valid: {list(_SOLVERS)}")
+    if cfg.cone not in _CONES:
+        raise ValueError(f"unknown cone {cfg.cone!r}; valid: {list(_CONES)}")
+    if cfg.backend == "mjx" and cfg.solver == "pgs":
+        raise ValueError("the mjx backend supports solver 'newton' or 'cg', not 'pgs'")
+    if cfg.backend == "mjx" and cfg.noslip_iterations:
+        raise ValueError("the mjx backend has no noslip solver: set noslip_iterations=0")
+    mjx_defaults = cfg.backend == "mjx"
+    model.opt.timestep = cfg.timestep
+    model.opt.solver = _SOLVERS[cfg.solver]
+    model.opt.cone = _CONES[cfg.cone]
+    model.opt.iterations = cfg.iterations if cfg.iterations is not None else (4 if mjx_defaults else 20)
+    model.opt.ls_iterations = (
+        cfg.ls_iterations if cfg.ls_iterations is not None else (6 if mjx_defaults else 50)
+    )
+    model.opt.noslip_iterations = cfg.noslip_iterations
+    return model
+
+
+@struct.dataclass
+class PhysicsState:
+    """The persistent simulator state (leading batch axes when vmapped).
+
+    Attributes:
+      qpos: ``[nq]``; qvel: ``[nv]``; mocap_pos: ``[nmocap, 3]``; mocap_quat: ``[nmocap, 4]``.
+      time: ``[]`` simulated seconds.
+      qacc_warmstart: ``[nv]`` solver warm start (MJX only; native restarts cold each env step).
+      sensordata: ``[nsensordata]`` the scene's sensors, computed at the last physics step.
+    """
+
+    qpos: jax.Array
+    qvel: jax.Array
+    mocap_pos: jax.Array
+    mocap_quat: jax.Array
+    time: jax.Array
+    qacc_warmstart: jax.Array
+    sensordata: jax.Array
+
+
+def initial_state(model: mujoco.MjModel) -> PhysicsState:
+    """The model's default state (``qpos0``, zero velocity, body-defined mocap poses)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return PhysicsState(
+        qpos=jnp.asarray(data.qpos, jnp.float32),
+        qvel=jnp.asarray(data.qvel, jnp.float32),
+        mocap_pos=jnp.asarray(data.mocap_pos, jnp.float32),
+        mocap_quat=jnp.asarray(data.mocap_quat, jnp.float32),
+        time=jnp.zeros((), jnp.float32),
+        qacc_warmstart=jnp.zeros(model.nv, jnp.float32),
+        sensordata=jnp.asarray(data.sensordata, jnp.float32),
+    )
+
+
+class NativeBackend:
+    """MuJoCo C inside the XLA program via a batched host callback.
+
+    Args:
+      model: the compiled model (options already applied).
+      substeps: physics steps per ``step`` call.
+      nthread: rollout threads (0 = ``os.cpu_count()``).
+      models: optional per-batch-element models (same sizes), for per-episode dynamics
+        parameters; element ``i`` of a flattened batch uses ``models[i % len(models)]``.
+    """
+
+    name = "native"
+    differentiable = False
+
+    def __init__(self, model: mujoco.MjModel, substeps: int, nthread: int = 0,
+                 models: Sequence[mujoco.MjModel] | None = None):
+        self.model = model
+        self.substeps = int(substeps)
+        self.nthread = int(nthread) or (os.cpu_count() or 1)
+        self.models = list(models) if models else None
+        self._datas_cache = None  # host objects, only touched on the host physics thread
+        self._pool = None
+        self.state_size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        expected = 1 + model.nq + model.nv
+        # Mocap poses are user inputs in MuJoCo's state taxonomy: they travel with the controls.
+        self.control_spec = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+                                | mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+        if model.na or model.nplugin or model.neq or model.nuserdata or self.state_size != expected:
+            raise ValueError(
+                "native backend supports models without activations, plugins, equalities "
+                f"and userdata (state size {self.state_size}, expected {expected})"
+            )
+
+    # ----- host side -------------------------------------------------------------------
+    def _datas(self) -> list[mujoco.MjData]:
+        if self._datas_cache is None:
+            self._datas_cache = [mujoco.MjData(self.model) for _ in range(self.nthread)]
+        return self._datas_cache
+
+    def _runner(self):
+        if self._pool is None:
+            from mujoco import rollout
+
+            self._pool = rollout.Rollout(nthread=self.nthread)
+        return self._pool
+
+    def _unpack(self, state):
+        m = self.model
+        return state[:, 0], state[:, 1:1 + m.nq], state[:, 1 + m.nq:1 + m.nq + m.nv]
+
+    def _models_for(self, n: int):
+        if self.models is None:
+            return self.model
+        return [self.models[i % len(self.models)] for i in range(n)]
+
+    def _host_step(self, qpos, qvel, mocap_pos, mocap_quat, time, ctrl):
+        # Callbacks may receive jax Arrays: copy to numpy before MuJoCo reads them.
+        qpos, qvel, mocap_pos, mocap_quat, time, ctrl = (
+            np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat, time, ctrl))
+        batch_shape = np.broadcast_shapes(qpos.shape[:-1], ctrl.shape[:-1])
+        flat = lambda x, *tail: np.broadcast_to(x, batch_shape + x.shape[len(x.shape) - len(tail):]).reshape(-1, *tail)
+        m = self.model
+        mp, mq = flat(mocap_pos, m.nmocap, 3), flat(mocap_quat, m.nmocap, 4)
+        state0 = np.concatenate([flat(time[..., None], 1), flat(qpos, m.nq), flat(qvel, m.nv)], 1)
+        n = state0.shape[0]
+        user = np.concatenate([flat(ctrl, m.nu), mp.reshape(n, -1), mq.reshape(n, -1)], 1)
+        control = np.repeat(user.astype(np.float64)[:, None, :], self.substeps, axis=1)
+        state, sensordata = self._runner().rollout(
+            self._models_for(n), self._datas(), state0.astype(np.float64), control,
+            control_spec=self.control_spec,
+        )
+        t, q, v = self._unpack(state[:, -1])
+        f32 = lambda x, *tail: np.asarray(x, np.float32).reshape(batch_shape + tail)
+        return (f32(q, m.nq), f32(v, m.nv), f32(mp, m.nmocap, 3), f32(mq, m.nmocap, 4), f32(t),
+                f32(sensordata[:, -1], m.nsensordata))
+
+    def _host_forward(self, qpos, qvel, mocap_pos, mocap_quat):
+        qpos, qvel, mocap_pos, mocap_quat = (
+            np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat))
+        m = self.model
+        batch_shape = qpos.shape[:-1]
+        qpos_f = qpos.reshape(-1, m.nq)
+        qvel_f = np.broadcast_to(qvel, batch_shape + (m.nv,)).reshape(-1, m.nv)
+        mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(-1, m.nmocap, 3)
+        mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(-1, m.nmocap, 4)
+        out = np.zeros((qpos_f.shape[0], m.nsensordata), np.float32)
+        models = self._models_for(qpos_f.shape[0])
+        data = self._datas()[0]
+        for i in range(qpos_f.shape[0]):
+            mi = models if isinstance(models, mujoco.MjModel) else models[i]
+            data.qpos[:] = qpos_f[i]
+            data.qvel[:] = qvel_f[i]
+            data.mocap_pos[:] = mp[i]
+            data.mocap_quat[:] = mq[i]
+            mujoco.mj_forward(mi, data)
+            out[i] = data.sensordata
+        return out.reshape(batch_shape + (m.nsensordata,))
+
+    # ----- traced side -----------------------------------------------------------------
+    def forward(self, state: PhysicsState) -> PhysicsState:
+        """Recomputes ``sensordata`` for the current positions (no time advance)."""
+        shape = jax.ShapeDtypeStruct(state.qpos.shape[:-1] + (self.model.nsensordata,), jnp.float32)
+        sensordata = jax.pure_callback(
+            functools.partial(_on_host_thread, self._host_forward), shape, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
+            vmap_method="broadcast_all",
+        )
+        return state.replace(sensordata=sensordata)
+
+    def step(self, state: PhysicsState, ctrl: jax.Array) -> PhysicsState:
+        """Advances ``substeps`` physics steps with constant ``ctrl`` ``[nu]``."""
+        m = self.model
+        b = state.qpos.shape[:-1]
+        f32 = lambda *s: jax.ShapeDtypeStruct(b + s, jnp.float32)
+        shapes = (f32(m.nq), f32(m.nv), f32(m.nmocap, 3), f32(m.nmocap, 4), f32(), f32(m.nsensordata))
+        qpos, qvel, mocap_pos, mocap_quat, time, sensordata = jax.pure_callback(
+            functools.partial(_on_host_thread, self._host_step), shapes, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
+            state.time, ctrl.astype(jnp.float32), vmap_method="broadcast_all",
+        )
+        return state.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos, mocap_quat=mocap_quat,
+                             time=time, sensordata=sensordata)
+
+
+class MjxBackend:
+    """MuJoCo XLA (JAX implementation): pure, jittable, differentiable.
+
+    Args:
+      model: the compiled model (options already applied).
+      substeps: physics steps per ``step`` call.
+    """
+
+    name = "mjx"
+    differentiable = True
+
+    def __init__(self, model: mujoco.MjModel, substeps: int):
+        from mujoco import mjx
+
+        self._mjx = mjx
+        self.model = model
+        self.substeps = int(substeps)
+        self.mjx_model = mjx.put_model(model)
+
+    def _data(self, state: PhysicsState, mjx_model=None):
+        mjx = self._mjx
+        m = mjx_model if mjx_model is not None else self.mjx_model
+        d = mjx.make_data(m)
+        return d.replace(
+            qpos=state.qpos, qvel=state.qvel, mocap_pos=state.mocap_pos,
+            mocap_quat=state.mocap_quat, time=state.time, qacc_warmstart=state.qacc_warmstart,
+        )
+
+    def forward(self, state: PhysicsState, mjx_model=None) -> PhysicsState:
+        m = mjx_model if mjx_model is not None else self.mjx_model
+        d = self._mjx.forward(m, self._data(state, m))
+        return state.replace(sensordata=d.sensordata)
+
+    def step(self, state: PhysicsState, ctrl: jax.Array, mjx_model=None) -> PhysicsState:
+        mjx = self._mjx
+        m = mjx_model if mjx_model is not None else self.mjx_model
+        d = self._data(state, m).replace(ctrl=ctrl)
+
+        def body(d, _):
+            return mjx.step(m, d), None
+
+        d, _ = jax.lax.scan(body, d, None, length=self.substeps)
+        return state.replace(qpos=d.qpos, qvel=d.qvel, mocap_pos=d.mocap_pos,
+                             mocap_quat=d.mocap_quat, time=d.time,
+                             qacc_warmstart=d.qacc_warmstart, sensordata=d.sensordata)
+
+
+def make_backend(model: mujoco.MjModel, cfg: PhysicsConfig, **kwargs: Any):
+    """Builds the backend named by ``cfg.backend`` for ``model`` (options must be applied)."""
+    if cfg.backend == "native":
+        return NativeBackend(model, cfg.substeps, cfg.nthread, **kwargs)
+    if cfg.backend == "mjx":
+        return MjxBackend(model, cfg.substeps)
+    raise ValueError(f"unknown physics backend {cfg.backend!r}; valid: {list(BACKENDS)}")
