@@ -34,13 +34,18 @@ class AdroitTask:
     def __init__(self, cfg: Any):
         self.cfg = cfg
         spec = self.build_spec()
+        kwargs = {}
+        if cfg.physics.backend == "mjx":
+            scene.mjx_compatible(spec)
         model = spec.compile()
         physics_lib.apply_options(model, cfg.physics)
+        if cfg.physics.backend == "mjx":
+            kwargs["contact_sensors"] = scene.contact_masks(model, self.sensors)
         self.mj_model = model
-        self.backend = physics_lib.make_backend(model, cfg.physics)
+        self.backend = physics_lib.make_backend(model, cfg.physics, **kwargs)
         lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
-        self._ctrl_mid = jnp.asarray((lo + hi) / 2, jnp.float32)
-        self._ctrl_half = jnp.asarray((hi - lo) / 2, jnp.float32)
+        self._ctrl_mid = jnp.asarray((lo + hi) / 2, physics_lib.float_dtype())
+        self._ctrl_half = jnp.asarray((hi - lo) / 2, physics_lib.float_dtype())
         self._init = physics_lib.initial_state(model)
         self.palm_site = model.site(scene.PALM_SITE).id
         obs = jax.eval_shape(lambda: self.observe(self._init, self._empty_info()))
@@ -97,15 +102,15 @@ class AdroitTask:
         """
         del key
         m = self.mj_model
-        qpos = jnp.asarray(qpos, jnp.float32)
+        qpos = jnp.asarray(qpos, physics_lib.float_dtype())
         if qpos.shape[-1] != m.nq:
             raise ValueError(f"qpos has {qpos.shape[-1]} entries, the model has nq={m.nq}")
-        qvel = jnp.zeros(qpos.shape[:-1] + (m.nv,)) if qvel is None else jnp.asarray(qvel, jnp.float32)
+        qvel = jnp.zeros(qpos.shape[:-1] + (m.nv,)) if qvel is None else jnp.asarray(qvel, physics_lib.float_dtype())
         if qvel.shape[-1] != m.nv:
             raise ValueError(f"qvel has {qvel.shape[-1]} entries, the model has nv={m.nv}")
         if mocap_pos is None:
             mocap_pos = self._init.mocap_pos
-        mocap_pos = jnp.asarray(mocap_pos, jnp.float32).reshape(qpos.shape[:-1] + (m.nmocap, 3))
+        mocap_pos = jnp.asarray(mocap_pos, physics_lib.float_dtype()).reshape(qpos.shape[:-1] + (m.nmocap, 3))
         phys = self._init.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos)
         return self._start(phys, self._empty_info())
 
@@ -113,7 +118,7 @@ class AdroitTask:
         """One control step: ``substeps`` physics steps with the same ctrl (100 Hz)."""
         phys = self.backend.step(state.physics, self.action_to_ctrl(action))
         steps = state.info["steps"] + 1
-        truncation = (steps >= self.horizon).astype(jnp.float32)
+        truncation = (steps >= self.horizon).astype(physics_lib.float_dtype())
         info = dict(state.info, steps=steps, truncation=truncation)
         obs = self.observe(phys, info)
         reward, metrics = self.evaluate(phys, info)

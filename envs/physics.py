@@ -62,9 +62,11 @@ def _on_host_thread(fn, *args):
 class PhysicsConfig:
     """Simulator settings shared by both backends.
 
-    ``iterations``/``ls_iterations`` of ``None`` pick the backend's default: native uses
+    ``None`` picks the backend's default. ``iterations``/``ls_iterations``: native uses
     MuJoCo's (20 / 50); MJX uses 4 / 6, which on the Adroit scene keeps contacts stable
     while stepping ~3-10x faster than the defaults (stack_and_assets.md section 6).
+    ``cone``: native uses DexMV's elliptic cones; MJX pyramidal, because MJX does not
+    support the hand's condim-1 self-contact pairs with elliptic cones.
     Set them explicitly (and ``noslip_iterations=0``) when comparing backends.
     """
 
@@ -72,7 +74,7 @@ class PhysicsConfig:
     timestep: float = 0.002
     substeps: int = 5
     solver: str = "newton"  # MJX supports newton and cg; DexMV used PGS, which MJX rejects
-    cone: str = "elliptic"
+    cone: str | None = None  # "elliptic" | "pyramidal"
     iterations: int | None = None
     ls_iterations: int | None = None
     noslip_iterations: int = 0
@@ -90,7 +92,8 @@ def apply_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
         raise ValueError(f"unknown physics backend {cfg.backend!r}; valid: {list(BACKENDS)}")
     if cfg.solver not in _SOLVERS:
         raise ValueError(f"unknown solver {cfg.solver!r}; valid: {list(_SOLVERS)}")
-    if cfg.cone not in _CONES:
+    cone = cfg.cone or ("pyramidal" if cfg.backend == "mjx" else "elliptic")
+    if cone not in _CONES:
         raise ValueError(f"unknown cone {cfg.cone!r}; valid: {list(_CONES)}")
     if cfg.backend == "mjx" and cfg.solver == "pgs":
         raise ValueError("the mjx backend supports solver 'newton' or 'cg', not 'pgs'")
@@ -99,7 +102,7 @@ def apply_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
     mjx_defaults = cfg.backend == "mjx"
     model.opt.timestep = cfg.timestep
     model.opt.solver = _SOLVERS[cfg.solver]
-    model.opt.cone = _CONES[cfg.cone]
+    model.opt.cone = _CONES[cone]
     model.opt.iterations = cfg.iterations if cfg.iterations is not None else (4 if mjx_defaults else 20)
     model.opt.ls_iterations = (
         cfg.ls_iterations if cfg.ls_iterations is not None else (6 if mjx_defaults else 50)
@@ -128,18 +131,24 @@ class PhysicsState:
     sensordata: jax.Array
 
 
+def float_dtype():
+    """JAX's default float: float32, or float64 under ``jax_enable_x64`` (parity checks)."""
+    return jnp.zeros(()).dtype
+
+
 def initial_state(model: mujoco.MjModel) -> PhysicsState:
     """The model's default state (``qpos0``, zero velocity, body-defined mocap poses)."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
+    f = float_dtype()
     return PhysicsState(
-        qpos=jnp.asarray(data.qpos, jnp.float32),
-        qvel=jnp.asarray(data.qvel, jnp.float32),
-        mocap_pos=jnp.asarray(data.mocap_pos, jnp.float32),
-        mocap_quat=jnp.asarray(data.mocap_quat, jnp.float32),
-        time=jnp.zeros((), jnp.float32),
-        qacc_warmstart=jnp.zeros(model.nv, jnp.float32),
-        sensordata=jnp.asarray(data.sensordata, jnp.float32),
+        qpos=jnp.asarray(data.qpos, f),
+        qvel=jnp.asarray(data.qvel, f),
+        mocap_pos=jnp.asarray(data.mocap_pos, f),
+        mocap_quat=jnp.asarray(data.mocap_quat, f),
+        time=jnp.zeros((), f),
+        qacc_warmstart=jnp.zeros(model.nv, f),
+        sensordata=jnp.asarray(data.sensordata, f),
     )
 
 
@@ -215,7 +224,8 @@ class NativeBackend:
             control_spec=self.control_spec,
         )
         t, q, v = self._unpack(state[:, -1])
-        f32 = lambda x, *tail: np.asarray(x, np.float32).reshape(batch_shape + tail)
+        dtype = np.dtype(float_dtype())
+        f32 = lambda x, *tail: np.asarray(x, dtype).reshape(batch_shape + tail)
         return (f32(q, m.nq), f32(v, m.nv), f32(mp, m.nmocap, 3), f32(mq, m.nmocap, 4), f32(t),
                 f32(sensordata[:, -1], m.nsensordata))
 
@@ -228,7 +238,7 @@ class NativeBackend:
         qvel_f = np.broadcast_to(qvel, batch_shape + (m.nv,)).reshape(-1, m.nv)
         mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(-1, m.nmocap, 3)
         mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(-1, m.nmocap, 4)
-        out = np.zeros((qpos_f.shape[0], m.nsensordata), np.float32)
+        out = np.zeros((qpos_f.shape[0], m.nsensordata), np.dtype(float_dtype()))
         models = self._models_for(qpos_f.shape[0])
         data = self._datas()[0]
         for i in range(qpos_f.shape[0]):
@@ -244,7 +254,7 @@ class NativeBackend:
     # ----- traced side -----------------------------------------------------------------
     def forward(self, state: PhysicsState) -> PhysicsState:
         """Recomputes ``sensordata`` for the current positions (no time advance)."""
-        shape = jax.ShapeDtypeStruct(state.qpos.shape[:-1] + (self.model.nsensordata,), jnp.float32)
+        shape = jax.ShapeDtypeStruct(state.qpos.shape[:-1] + (self.model.nsensordata,), float_dtype())
         sensordata = jax.pure_callback(
             functools.partial(_on_host_thread, self._host_forward), shape, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
             vmap_method="broadcast_all",
@@ -255,11 +265,11 @@ class NativeBackend:
         """Advances ``substeps`` physics steps with constant ``ctrl`` ``[nu]``."""
         m = self.model
         b = state.qpos.shape[:-1]
-        f32 = lambda *s: jax.ShapeDtypeStruct(b + s, jnp.float32)
+        f32 = lambda *s: jax.ShapeDtypeStruct(b + s, float_dtype())
         shapes = (f32(m.nq), f32(m.nv), f32(m.nmocap, 3), f32(m.nmocap, 4), f32(), f32(m.nsensordata))
         qpos, qvel, mocap_pos, mocap_quat, time, sensordata = jax.pure_callback(
             functools.partial(_on_host_thread, self._host_step), shapes, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
-            state.time, ctrl.astype(jnp.float32), vmap_method="broadcast_all",
+            state.time, ctrl.astype(float_dtype()), vmap_method="broadcast_all",
         )
         return state.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos, mocap_quat=mocap_quat,
                              time=time, sensordata=sensordata)
@@ -276,13 +286,28 @@ class MjxBackend:
     name = "mjx"
     differentiable = True
 
-    def __init__(self, model: mujoco.MjModel, substeps: int):
+    def __init__(self, model: mujoco.MjModel, substeps: int, contact_sensors: Sequence = ()):
         from mujoco import mjx
 
         self._mjx = mjx
         self.model = model
         self.substeps = int(substeps)
         self.mjx_model = mjx.put_model(model)
+        # (sensordata index, geom mask 1, geom mask 2): MJX has no body-matching contact
+        # sensor, so the count of contacts between the two geom sets is computed here.
+        self.contact_sensors = [(i, np.asarray(a), np.asarray(b)) for i, a, b in contact_sensors]
+
+    def _sensordata(self, d) -> jax.Array:
+        sensordata = d.sensordata
+        if self.contact_sensors:
+            c = d._impl.contact
+            active = c.dist < c.includemargin
+            for i, mask1, mask2 in self.contact_sensors:
+                g1, g2 = c.geom[:, 0], c.geom[:, 1]
+                m1, m2 = jnp.asarray(mask1), jnp.asarray(mask2)
+                hit = (m1[g1] & m2[g2]) | (m2[g1] & m1[g2])
+                sensordata = sensordata.at[i].set(jnp.sum(active & hit).astype(sensordata.dtype))
+        return sensordata
 
     def _data(self, state: PhysicsState, mjx_model=None):
         mjx = self._mjx
@@ -296,7 +321,7 @@ class MjxBackend:
     def forward(self, state: PhysicsState, mjx_model=None) -> PhysicsState:
         m = mjx_model if mjx_model is not None else self.mjx_model
         d = self._mjx.forward(m, self._data(state, m))
-        return state.replace(sensordata=d.sensordata)
+        return state.replace(sensordata=self._sensordata(d))
 
     def step(self, state: PhysicsState, ctrl: jax.Array, mjx_model=None) -> PhysicsState:
         mjx = self._mjx
@@ -304,12 +329,13 @@ class MjxBackend:
         d = self._data(state, m).replace(ctrl=ctrl)
 
         def body(d, _):
-            return mjx.step(m, d), None
+            # Keep the carry's dtypes: under jax_enable_x64 some MJX int32 fields come back int64.
+            return jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(m, d), d), None
 
         d, _ = jax.lax.scan(body, d, None, length=self.substeps)
         return state.replace(qpos=d.qpos, qvel=d.qvel, mocap_pos=d.mocap_pos,
                              mocap_quat=d.mocap_quat, time=d.time,
-                             qacc_warmstart=d.qacc_warmstart, sensordata=d.sensordata)
+                             qacc_warmstart=d.qacc_warmstart, sensordata=self._sensordata(d))
 
 
 def make_backend(model: mujoco.MjModel, cfg: PhysicsConfig, **kwargs: Any):
@@ -317,5 +343,5 @@ def make_backend(model: mujoco.MjModel, cfg: PhysicsConfig, **kwargs: Any):
     if cfg.backend == "native":
         return NativeBackend(model, cfg.substeps, cfg.nthread, **kwargs)
     if cfg.backend == "mjx":
-        return MjxBackend(model, cfg.substeps)
+        return MjxBackend(model, cfg.substeps, **kwargs)
     raise ValueError(f"unknown physics backend {cfg.backend!r}; valid: {list(BACKENDS)}")

@@ -124,7 +124,7 @@ class Relocate(AdroitTask):
     def evaluate(self, phys: PhysicsState, info: dict):
         rc = self.cfg.reward
         palm, obj, target = self._points(phys)
-        contact = (self.sensors.get(phys.sensordata, "contact")[..., 0] > 0).astype(jnp.float32)
+        contact = (self.sensors.get(phys.sensordata, "contact")[..., 0] > 0).astype(phys.qpos.dtype)
         d_palm_obj = jnp.linalg.norm(palm - obj, axis=-1)
         d_palm_target = jnp.linalg.norm(palm - target, axis=-1)
         d_obj_target = jnp.linalg.norm(obj - target, axis=-1)
@@ -141,7 +141,7 @@ class Relocate(AdroitTask):
         reward = sum(terms.values())
         metrics = {f"reward/{k}": v for k, v in terms.items()}
         metrics.update(
-            success=(d_obj_target < self.cfg.success_threshold).astype(jnp.float32),
+            success=(d_obj_target < self.cfg.success_threshold).astype(phys.qpos.dtype),
             obj_target_dist=d_obj_target,
             lift=lift,
             contact=contact,

@@ -46,6 +46,7 @@ class SensorLayout:
     """Where each named quantity sits in ``sensordata`` (slices into the flat vector)."""
 
     slices: dict
+    contacts: tuple = ()  # (name, subtree1 body, body2) of each contact-count sensor
 
     def get(self, sensordata, name: str):
         start, stop = self.slices[name]
@@ -97,6 +98,7 @@ def add_sensors(spec: mujoco.MjSpec, entries: Sequence[tuple]) -> SensorLayout:
         ``"body_quat"``, ``"contact"`` (target = (subtree1, body2): number of contacts found).
     """
     slices = {}
+    contacts = []
     offset = 0
     for name, kind, target in entries:
         s = spec.add_sensor()
@@ -115,12 +117,49 @@ def add_sensors(spec: mujoco.MjSpec, entries: Sequence[tuple]) -> SensorLayout:
             s.objtype, s.objname = mujoco.mjtObj.mjOBJ_XBODY, target[0]  # subtree
             s.reftype, s.refname = mujoco.mjtObj.mjOBJ_BODY, target[1]
             s.intprm = np.array([1, 0, 1])  # data=found, reduce=none, num=1
+            contacts.append((name, target[0], target[1]))
             dim = 1
         else:
             raise ValueError(f"unknown sensor kind {kind!r}")
         slices[name] = (offset, offset + dim)
         offset += dim
-    return SensorLayout(slices)
+    return SensorLayout(slices, tuple(contacts))
+
+
+def mjx_compatible(spec: mujoco.MjSpec) -> None:
+    """Replaces contact sensors (body matching is not in MJX) by same-size placeholders.
+
+    The MJX backend then writes the contact counts itself (see ``contact_masks``), so the
+    ``sensordata`` layout is identical on both backends.
+    """
+    for s in spec.sensors:
+        if s.type == mujoco.mjtSensor.mjSENS_CONTACT:
+            s.type = mujoco.mjtSensor.mjSENS_CLOCK
+            s.objtype, s.objname = mujoco.mjtObj.mjOBJ_UNKNOWN, ""
+            s.reftype, s.refname = mujoco.mjtObj.mjOBJ_UNKNOWN, ""
+            s.intprm = np.zeros(3, np.int32)
+
+
+def subtree_bodies(model: mujoco.MjModel, root: int) -> np.ndarray:
+    """Body ids in the subtree rooted at ``root`` (inclusive)."""
+    inside = np.zeros(model.nbody, bool)
+    for b in range(model.nbody):
+        a = b
+        while a > 0 and a != root:
+            a = model.body_parentid[a]
+        inside[b] = a == root
+    return np.nonzero(inside)[0]
+
+
+def contact_masks(model: mujoco.MjModel, layout: SensorLayout) -> list:
+    """``(sensordata index, geom mask of subtree1 [ngeom], geom mask of body2 [ngeom])``."""
+    out = []
+    for name, subtree, body in layout.contacts:
+        bodies1 = subtree_bodies(model, model.body(subtree).id)
+        mask1 = np.isin(model.geom_bodyid, bodies1)
+        mask2 = model.geom_bodyid == model.body(body).id
+        out.append((layout.slices[name][0], mask1, mask2))
+    return out
 
 
 def hand_geom_ids(model: mujoco.MjModel) -> np.ndarray:
