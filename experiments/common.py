@@ -1,0 +1,339 @@
+"""What every experiment entry point shares: configs, presets, run directories, logging.
+
+An experiment is ``(task, obj, algo, preset)`` plus ``key.sub=value`` overrides on one frozen
+:class:`ExperimentConfig` (``env.*``, ``train.*``, ``demos.*``, ``run.*``). A run directory
+holds the resolved config, metrics (CSV + TensorBoard), checkpoints, the learning curve, the
+evaluation JSON, a markdown results table and an mp4 of evaluation episodes. Rerunning the same
+command resumes from the last checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from dexmv_jax import config as config_lib
+
+PRESETS = ("paper", "cpu", "smoke")
+
+# The paper's row labels for algorithm names (conventions.md).
+ROW_LABELS = {"soil": "SOIL", "gail": "GAIL+", "dapg": "DAPG", "trpo": "RL (TRPO)", "bc": "BC"}
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoConfig:
+    """Where demonstrations come from.
+
+    ``source``: ``"synthetic"`` (human demos from the generator, translated to the robot),
+    a DexMV-format directory of human poses (translated), or a robot-demo ``.npz`` written
+    by ``experiments.translate`` (used as is).
+    """
+
+    source: str = "synthetic"
+    num: int = 100
+    noise: str = "2cam_post"  # the paper's default pose-estimation setting
+    objective: str = "vector"  # retargeting objective: vector | fingertip | position
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    out_dir: str = "runs"
+    name: str = ""  # default "<env>-<algo>-<preset>"
+    seeds: tuple[int, ...] = (0,)
+    chunk_iters: int = 10  # iterations per compiled chunk = checkpoint interval
+    eval_episodes: int = 100  # final evaluation episodes per seed (deterministic policy)
+    video_episodes: int = 2
+    video: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    task: str
+    obj: str
+    algo: str
+    preset: str
+    env: Any
+    train: Any
+    demos: DemoConfig = DemoConfig()
+    run: RunConfig = RunConfig()
+
+    @property
+    def env_name(self) -> str:
+        return f"{self.task}-{self.obj}" if self.obj else self.task
+
+
+def preset_overrides(preset: str, algo: str) -> list[str]:
+    """Schedules by preset (the same hyperparameters for every object).
+
+    * ``paper``: the reference (200 trajectories x the env horizon per iteration, 2000
+      iterations, 20 evaluation episodes each iteration; DAPG lambda0 0.1 / lambda1 0.99,
+      SOIL 0.01 / 0.99 from DexMV's example configs).
+    * ``cpu``: about 20 minutes for one DAPG seed on relocate-mug on a 2-core CPU: 50
+      trajectories per iteration, evaluation every 10 iterations.
+    * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
+    """
+    if preset not in PRESETS:
+        raise config_lib.ConfigError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
+    if algo == "bc":
+        return {"paper": [], "cpu": ["train.num_iters=20", "train.eval_every=5"],
+                "smoke": ["train.num_iters=2", "train.eval_every=1", "train.eval_episodes=2",
+                          "run.eval_episodes=4", "run.chunk_iters=1", "demos.num=4"]}[preset]
+    common = {
+        "paper": ["train.num_iters=2000", "train.num_traj=200", "train.eval_every=1",
+                  "train.eval_episodes=20", "run.chunk_iters=20"],
+        "cpu": ["train.num_iters=300", "train.num_traj=50", "train.eval_every=10",
+                "train.eval_episodes=20", "run.chunk_iters=10"],
+        "smoke": ["train.num_iters=2", "train.num_traj=4", "train.eval_every=1",
+                  "train.eval_episodes=2", "run.chunk_iters=1", "run.eval_episodes=4",
+                  "demos.num=4", "env.horizon=50"],
+    }[preset]
+    if algo == "soil" and preset == "smoke":
+        common += ["train.soil.steps=20", "train.soil.buffer_size=10000"]
+    if algo == "soil" and preset == "cpu":
+        common += ["train.soil.buffer_size=200000"]
+    if algo == "gail" and preset == "smoke":
+        common += ["train.gail.steps=10"]
+    return common
+
+
+def make_config(task: str, obj: str, algo: str, preset: str = "cpu",
+                overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """Resolves the full experiment config (task defaults, algo defaults, preset, overrides)."""
+    import algos
+    import envs
+
+    env_name = f"{task}-{obj}" if obj else task
+    env_cfg = envs.default_config(env_name)
+    train_cfg = algos.default_config(algo)
+    if algo == "dapg":
+        train_cfg = config_lib.apply_overrides(train_cfg, ["dapg.lambda0=0.1", "dapg.lambda1=0.99"])
+    if algo == "soil":
+        train_cfg = config_lib.apply_overrides(train_cfg, ["soil.lambda0=0.01", "soil.lambda1=0.99"])
+    cfg = ExperimentConfig(task=task, obj=obj, algo=algo, preset=preset, env=env_cfg, train=train_cfg)
+    cfg = config_lib.apply_overrides(cfg, preset_overrides(preset, algo))
+    cfg = config_lib.apply_overrides(cfg, list(overrides))
+    for key in ("task", "obj", "algo", "preset"):
+        if getattr(cfg, key) != locals()[key]:
+            raise config_lib.ConfigError(f"{key} is set by the command line, not by an override")
+    return cfg
+
+
+def run_dir(cfg: ExperimentConfig) -> Path:
+    name = cfg.run.name or f"{cfg.env_name}-{cfg.algo}-{cfg.preset}"
+    return Path(cfg.run.out_dir) / name
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def add_common_args(p: argparse.ArgumentParser, *, algos_default: str = "dapg") -> None:
+    import algos
+
+    p.add_argument("--algo", default=algos_default, choices=list(algos.ALGOS))
+    p.add_argument("--preset", default="cpu", choices=list(PRESETS))
+    p.add_argument("--demos", default=None,
+                   help="'synthetic' (default), a DexMV-format human-pose directory, or a robot-demo .npz")
+    p.add_argument("--out", default=None, help="run directory root (default runs/)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (vmapped in one program)")
+    p.add_argument("overrides", nargs="*", help="key.sub=value config overrides, e.g. train.num_iters=50")
+
+
+def overrides_from_args(args: argparse.Namespace) -> list[str]:
+    out = []
+    if args.demos:
+        out.append(f"demos.source={args.demos}")
+    if args.out:
+        out.append(f"run.out_dir={args.out}")
+    if args.seeds:
+        out.append(f"run.seeds={tuple(args.seeds)}")
+    return out + list(args.overrides)
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+class MetricsLogger:
+    """Streams training metrics to stdout, ``metrics.csv`` and TensorBoard as they arrive.
+
+    Called on the host by the trainer's callback (batched over seeds: values ``[S]``).
+    Prints iteration, return, success, env steps/s and the time left.
+    """
+
+    def __init__(self, directory: Path, total_iters: int, steps_per_iter: int, start_iter: int = 0):
+        self.directory = Path(directory)
+        self.total = total_iters
+        self.steps_per_iter = steps_per_iter
+        self.start_iter = start_iter
+        self.t0 = time.perf_counter()
+        self.last_iter = start_iter
+        self._csv = None
+        self._writer = None
+        self._fields: list[str] | None = None
+
+    def _tb(self):
+        if self._writer is None:
+            try:
+                from tensorboardX import SummaryWriter
+
+                self._writer = SummaryWriter(str(self.directory / "tensorboard"))
+            except Exception as e:  # TensorBoard is a convenience; CSV stays the record
+                print(f"tensorboard disabled: {e}", file=sys.stderr)
+                self._writer = False
+        return self._writer
+
+    def __call__(self, metrics: Mapping[str, np.ndarray]) -> None:
+        it = int(np.max(metrics["iteration"]))
+        row = {"iteration": it}
+        for k, v in metrics.items():
+            if k == "iteration":
+                continue
+            v = np.asarray(v, np.float64)
+            row[k] = float(v.mean())
+            if v.size > 1:
+                row[k + "_std"] = float(v.std())
+        self._write_csv(row)
+        writer = self._tb()
+        if writer:
+            for k, v in row.items():
+                if k != "iteration":
+                    writer.add_scalar(k, v, it)
+        if any(k.startswith("eval/") for k in metrics):
+            self._print_eval(it, row)
+        else:
+            self._print_train(it, row)
+
+    def _write_csv(self, row: dict) -> None:
+        kind = "eval" if any(k.startswith("eval/") for k in row) else "train"
+        path = self.directory / f"metrics_{kind}.csv"
+        new = not path.exists()
+        fields = list(row)
+        if not new:
+            with open(path) as f:
+                header = f.readline().strip().split(",")
+            fields = header + [k for k in row if k not in header]
+        with open(path, "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            if new:
+                w.writeheader()
+            w.writerow(row)
+
+    def _print_train(self, it: int, row: dict) -> None:
+        # ``it`` is the 0-based index of the iteration just finished.
+        elapsed = time.perf_counter() - self.t0
+        done = it + 1 - self.start_iter
+        rate = done * self.steps_per_iter / elapsed if elapsed > 0 else 0.0
+        left = (self.total - it - 1) * elapsed / done if done else math.nan
+        ret = row.get("train/return", math.nan)
+        succ = row.get("train/success", math.nan)
+        print(f"iter {it + 1:5d}/{self.total}  return {ret:9.2f}  success {succ:5.2f}  "
+              f"{rate:8.0f} env steps/s  left {_fmt_time(left)}", flush=True)
+
+    def _print_eval(self, it: int, row: dict) -> None:
+        ret = row.get("eval/return", math.nan)
+        succ = row.get("eval/success", math.nan)
+        print(f"eval {it + 1:5d}  return {ret:9.2f}  success {succ:5.2f}", flush=True)
+
+    def close(self) -> None:
+        if self._writer:
+            self._writer.close()
+
+
+def _fmt_time(seconds: float) -> str:
+    if not np.isfinite(seconds):
+        return "--:--"
+    seconds = int(seconds)
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    if not Path(path).exists():
+        return {}
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    out = {}
+    for k in rows[0]:
+        out[k] = np.array([float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows])
+    return out
+
+
+def plot_learning_curve(directory: Path, title: str) -> Path | None:
+    """``learning_curve.png`` from the metrics CSVs (success and return against iteration)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    train = read_csv(Path(directory) / "metrics_train.csv")
+    ev = read_csv(Path(directory) / "metrics_eval.csv")
+    if not train and not ev:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, label in ((axes[0], "success", "success rate"), (axes[1], "return", "return")):
+        for data, kind, style in ((train, "train", "-"), (ev, "eval", "o-")):
+            name = f"{kind}/{key}"
+            if data and name in data:
+                it = data["iteration"]
+                order = np.argsort(it, kind="stable")
+                y = data[name][order]
+                ax.plot(it[order], y, style, label=f"{kind} (stochastic)" if kind == "train" else "eval (mean action)",
+                        markersize=3)
+                if name + "_std" in data:
+                    s = data[name + "_std"][order]
+                    ax.fill_between(it[order], y - s, y + s, alpha=0.2)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(directory) / "learning_curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def results_table(rows: Mapping[str, Mapping[str, tuple[float, float, int]]], columns: Sequence[str],
+                  *, caption: str = "") -> str:
+    """A markdown table in the paper's layout: rows algorithms, columns objects.
+
+    Args:
+      rows: ``{algo: {column: (mean, std, n_seeds)}}``.
+    """
+    order = [a for a in ("soil", "gail", "dapg", "trpo", "bc") if a in rows]
+    lines = ["| Model | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for algo in order:
+        cells = []
+        for col in columns:
+            if col in rows[algo]:
+                mean, std, n = rows[algo][col]
+                cells.append(f"{mean:.2f}±{std:.2f} ({n})")
+            else:
+                cells.append("-")
+        lines.append(f"| {ROW_LABELS.get(algo, algo)} | " + " | ".join(cells) + " |")
+    if caption:
+        lines.append("")
+        lines.append(caption)
+    return "\n".join(lines)
+
+
+def write_json(path: Path, data: Any) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=float))
+    os.replace(tmp, path)
