@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import os
 import time
+import weakref
 from typing import Any, Callable, Mapping, NamedTuple
 
 import jax
@@ -101,12 +102,14 @@ class TrainFns(NamedTuple):
         (keys of ``default_hparams``; values may be traced, e.g. vmapped).
       run: ``run(state, num_iters) -> (state, metrics)``; ``num_iters`` is static and a
         multiple of ``cfg.eval_every``.
+      step: ``step(state) -> (state, metrics)``: one training iteration, no evaluation.
       evaluate: ``evaluate(state) -> (state, metrics)``: ``eval_episodes`` mean-action episodes.
       default_hparams: the sweepable scalars and their config values.
     """
 
     init: Callable[..., TrainState]
     run: Callable[[TrainState, int], tuple[TrainState, dict]]
+    step: Callable[[TrainState], tuple[TrainState, dict]]
     evaluate: Callable[[TrainState], tuple[TrainState, dict]]
     default_hparams: dict[str, float]
 
@@ -266,7 +269,9 @@ def make_train_fns(
         train_m = jax.tree.map(lambda x: x.reshape((num_iters,) + x.shape[2:]), train_m)
         return state, {"train": train_m, "eval": eval_m}
 
-    return TrainFns(init=init_state, run=run, evaluate=evaluate, default_hparams=dict(defaults))
+    return TrainFns(
+        init=init_state, run=run, step=iteration, evaluate=evaluate, default_hparams=dict(defaults)
+    )
 
 
 def make_train(
@@ -441,6 +446,19 @@ def _bc_fns(cfg: BCTrainConfig, flat: FlatDemos, new_policy, emit):
 # ----------------------------------------------------------------------------- resumable runs
 
 
+_JITTED: "weakref.WeakKeyDictionary[Callable, dict[bool, tuple[Callable, Callable]]]" = weakref.WeakKeyDictionary()
+
+
+def _jitted(fns: TrainFns, batched: bool) -> tuple[Callable, Callable]:
+    """Jitted ``init``/``run`` of ``fns``, made once so repeated resumes reuse the compilation."""
+    per_fns = _JITTED.setdefault(fns.run, {})
+    if batched not in per_fns:
+        init = jax.vmap(fns.init, in_axes=(0, None)) if batched else fns.init
+        run = jax.vmap(fns.run, in_axes=(0, None)) if batched else fns.run
+        per_fns[batched] = (jax.jit(init), jax.jit(run, static_argnums=1))
+    return per_fns[batched]
+
+
 def train_resumable(
     cfg: TrainConfig,
     fns: TrainFns,
@@ -471,10 +489,8 @@ def train_resumable(
       The final state and the metrics of the chunks run by this call.
     """
     total = cfg.num_iters if num_iters is None else num_iters
-    init = jax.vmap(fns.init, in_axes=(0, None)) if batched else fns.init
-    run = jax.vmap(fns.run, in_axes=(0, None)) if batched else fns.run
-    run = jax.jit(run, static_argnums=1)
-    state = jax.jit(init)(key, hparams)
+    init, run = _jitted(fns, batched)
+    state = init(key, hparams)
     if os.path.exists(path):
         meta = checkpoint.read_metadata(path)
         if meta["config"] != checkpoint.config_json(cfg):

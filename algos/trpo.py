@@ -147,28 +147,39 @@ def mean_kl(apply_fn: ApplyFn, params: dict, batch: PolicyBatch) -> jax.Array:
     return jnp.mean(networks.gaussian_kl(batch.old_mean, batch.old_log_std, mean, log_std))
 
 
-def fisher_vector_product(
-    apply_fn: ApplyFn, params: dict, obs: jax.Array, v: dict, damping: float | jax.Array = 0.0
-) -> dict:
-    """(F + damping I) v with F the Hessian of the mean Gaussian KL at ``params``.
+def fisher_operator(
+    apply_fn: ApplyFn, params: dict, obs: jax.Array, damping: float | jax.Array = 0.0
+) -> Callable[[dict], dict]:
+    """``v -> (F + damping I) v`` with F the Hessian of the mean Gaussian KL at ``params``.
 
     For a Gaussian with a state-independent log std, F = mean_s J_mu^T diag(1/sigma^2) J_mu on
-    the mean's parameters plus 2 I on the log std, so one forward (jvp) and one backward (vjp)
-    pass give F v exactly, without second derivatives.
+    the mean's parameters plus 2 I on the log std, so a Jacobian-vector product and its
+    transpose give F v exactly, without second derivatives. The policy is linearised once, so
+    repeated products (conjugate gradient) do not recompute the forward pass.
 
     Args:
       apply_fn: ``(params, obs) -> (mean [N, act], log_std [act])``.
       params: policy parameters (pytree).
       obs: ``[N, obs]`` states the KL is averaged over.
-      v: tangent with the structure of ``params``.
       damping: added multiple of v.
     """
-    f = lambda p: apply_fn(p, obs)  # noqa: E731
-    (_, log_std), (dmean, dlog_std) = jax.jvp(f, (params,), (v,))
-    _, vjp = jax.vjp(f, params)
-    n = obs.shape[0]
-    (fv,) = vjp((dmean * jnp.exp(-2.0 * log_std) / n, 2.0 * dlog_std))
-    return jax.tree.map(lambda a, b: a + damping * b, fv, v)
+    (_, log_std), jvp = jax.linearize(lambda p: apply_fn(p, obs), params)
+    vjp = jax.linear_transpose(jvp, params)
+    scale = jnp.exp(-2.0 * log_std) / obs.shape[0]
+
+    def fvp(v: dict) -> dict:
+        dmean, dlog_std = jvp(v)
+        (fv,) = vjp((dmean * scale, 2.0 * dlog_std))
+        return jax.tree.map(lambda a, b: a + damping * b, fv, v)
+
+    return fvp
+
+
+def fisher_vector_product(
+    apply_fn: ApplyFn, params: dict, obs: jax.Array, v: dict, damping: float | jax.Array = 0.0
+) -> dict:
+    """(F + damping I) v for one tangent ``v`` (see :func:`fisher_operator`)."""
+    return fisher_operator(apply_fn, params, obs, damping)(v)
 
 
 @struct.dataclass
@@ -222,10 +233,10 @@ def natural_gradient(
         kl_obs = batch.obs[: batch.num_policy]
         objective = lambda f: surrogate(apply_fn, unravel(f), batch)  # noqa: E731
 
+        fisher = fisher_operator(apply_fn, params, kl_obs, damping)
+
         def fvp(v):
-            return ravel_pytree(
-                fisher_vector_product(apply_fn, params, kl_obs, unravel(v), damping)
-            )[0]
+            return ravel_pytree(fisher(unravel(v)))[0]
 
         obj0, g = jax.value_and_grad(objective)(flat)
         s, cg_info = conjugate_gradient(fvp, g, cg_iters, cg_tol)
