@@ -1,4 +1,4 @@
-"""Frozen configs of the trainers, with DexMV's defaults (see docs/algos.md for the sources).
+"""Frozen configs of the trainers, with DexMV's defaults (algos/README.md gives the sources).
 
 ``default_config(algo)`` returns the config of one algorithm; every field can be changed with the
 project's one override syntax::
@@ -79,7 +79,9 @@ class DAPGConfig:
 
     lambda0: float = 0.1  # dapg-mug-example.yaml (mjrl default 1.0)
     lambda1: float = 0.99  # dapg-mug-example.yaml (mjrl default 0.95)
-    adv_w: float = 1e-2  # DAPG_ADV_W: scales policy and demo advantages alike
+    # DAPG_ADV_W scales policy and demo advantages alike, so under the KL-normalised step it
+    # changes nothing here; in the reference it only loosened the line-search ratio test.
+    adv_w: float = 1e-2
     bc_init: bool = False  # BC pre-training with the ``bc`` section's settings
 
 
@@ -89,7 +91,7 @@ class SOILConfig:
 
     lambda0: float = 0.01  # soil-clamp-example.yaml (default 0.1)
     lambda1: float = 0.99
-    adv_w: float = 0.1  # SOIL.ADV_W
+    adv_w: float = 0.1  # SOIL.ADV_W (scale-free here, see DAPGConfig.adv_w)
     hidden: tuple[int, ...] = (64, 64)  # tanh
     last_layer_scale: float = 0.01
     steps: int = 500  # Adam steps per iteration
@@ -107,7 +109,7 @@ class GAILConfig:
 
     lambda0: float = 1.0  # weight lambda0 * lambda1^k on D(s, a); defaults keep it constant at 1
     lambda1: float = 1.0
-    adv_w: float = 1.0  # DENSITY_ONPG_ADV_W
+    adv_w: float = 1.0  # DENSITY_ONPG_ADV_W (scale-free here, see DAPGConfig.adv_w)
     hidden: tuple[int, ...] = (64, 64)  # ReLU, sigmoid output
     steps: int = 100  # Adam steps per iteration
     batch_size: int = 32

@@ -26,14 +26,14 @@ class Trajectories:
       actions: ``[N, T, act]`` actions taken (unclipped samples; the env clips).
       rewards: ``[N, T]``.
       last_obs: ``[N, obs]`` observation after the last step (bootstraps the value).
-      final_metrics: env ``metrics`` after the last step, each ``[N]`` (``success`` etc.).
+      metrics: env ``metrics`` after each step, each ``[N, T]`` (``success``, reward terms).
     """
 
     obs: jax.Array
     actions: jax.Array
     rewards: jax.Array
     last_obs: jax.Array
-    final_metrics: dict[str, jax.Array]
+    metrics: dict[str, jax.Array]
 
 
 def rollout(
@@ -61,9 +61,9 @@ def rollout(
         mean, log_std = networks.policy_apply(policy_params, obs)
         action = mean if deterministic else networks.gaussian_sample(mean, log_std, k)
         state = jax.vmap(env.step)(state, action)
-        return state, (obs, action, state.reward)
+        return state, (obs, action, state.reward, dict(state.metrics))
 
-    state, (obs, actions, rewards) = jax.lax.scan(
+    state, (obs, actions, rewards, metrics) = jax.lax.scan(
         step, state, jax.random.split(key_steps, int(env.horizon))
     )
     return Trajectories(
@@ -71,12 +71,18 @@ def rollout(
         actions=jnp.swapaxes(actions, 0, 1),
         rewards=jnp.swapaxes(rewards, 0, 1),
         last_obs=state.obs,
-        final_metrics=dict(state.metrics),
+        metrics=jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), metrics),
     )
 
 
 def episode_stats(traj: Trajectories, prefix: str) -> dict[str, jax.Array]:
-    """Return statistics and the mean of each final env metric, keyed ``<prefix>/<name>``."""
+    """Return statistics and the env metrics, averaged over the trajectories.
+
+    Keys: ``<prefix>/return`` (mean undiscounted return), ``return_std/min/max``; for each env
+    metric ``<prefix>/<name>`` its value after the last step (DexMV's success is judged at the
+    end of the episode) and ``<prefix>/<name>_mean`` its mean over the episode (the reward
+    terms' per-step average).
+    """
     returns = jnp.sum(traj.rewards, axis=1)
     out = {
         f"{prefix}/return": jnp.mean(returns),
@@ -84,6 +90,8 @@ def episode_stats(traj: Trajectories, prefix: str) -> dict[str, jax.Array]:
         f"{prefix}/return_min": jnp.min(returns),
         f"{prefix}/return_max": jnp.max(returns),
     }
-    for name, value in traj.final_metrics.items():
-        out[f"{prefix}/{name}"] = jnp.mean(jnp.asarray(value, jnp.float32))
+    for name, value in traj.metrics.items():
+        value = jnp.asarray(value, jnp.float32)
+        out[f"{prefix}/{name}"] = jnp.mean(value[:, -1])
+        out[f"{prefix}/{name}_mean"] = jnp.mean(value)
     return out

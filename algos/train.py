@@ -55,7 +55,10 @@ from algos.config import (
     TrainConfig,
     validate,
 )
+from algos.dapg import dapg_term
 from algos.demos import Demos, FlatDemos, as_demos, flatten_demos
+from algos.gail import gail_term
+from algos.soil import soil_term
 
 Callback = Callable[[dict[str, np.ndarray]], None]
 
@@ -191,16 +194,10 @@ def _prepare_demos(cfg: TrainConfig, demos: Demos | Mapping | None, obs_size: in
 
 def _make_term(cfg: TrainConfig, flat: FlatDemos | None, obs_size: int, act_size: int) -> common.Term:
     if isinstance(cfg, DAPGTrainConfig):
-        from algos.dapg import dapg_term
-
         return dapg_term(cfg, flat)
     if isinstance(cfg, SOILTrainConfig):
-        from algos.soil import soil_term
-
         return soil_term(cfg, flat, obs_size, act_size)
     if isinstance(cfg, GAILTrainConfig):
-        from algos.gail import gail_term
-
         return gail_term(cfg, flat, obs_size, act_size)
     return common.trpo_term(obs_size, act_size)
 

@@ -21,7 +21,7 @@ weight lambda0 * lambda1^k, GAIL+ adds a discriminator score to the policy sampl
 The line search evaluates the same surrogate whose gradient gives the direction (policy and
 extra samples), so the gain and its linear prediction are in the same units. (The reference
 evaluates the gain on policy samples only, with a differently scaled prediction, which makes
-its ratio test a sign test; see docs/algos.md.)
+its ratio test a sign test; see algos/README.md.)
 """
 
 from __future__ import annotations

@@ -5,6 +5,9 @@ target, with a fixed horizon and no early termination (like DexMV's tasks). Its 
 relocate's shape: a small dense distance term and a larger bonus that grows near the target,
 so reward alone gives a weak signal that good demonstrations improve on. A scripted PD expert
 (:meth:`PointMass.expert_action`) produces near-perfect demos (:func:`expert_demos`).
+
+``toy-linear``: a stable linear system with relocate's sizes (39-d obs, 30-d action, horizon
+400) and nearly free "physics", to measure the trainers' update cost at the real shapes.
 """
 
 from __future__ import annotations
@@ -105,10 +108,54 @@ class PointMass:
         return jnp.clip(3.0 * obs[..., 4:6] - 0.8 * obs[..., 2:4], -1.0, 1.0)
 
 
-ENVS = {"toy-pointmass": PointMass}
+@dataclasses.dataclass(frozen=True)
+class LinearConfig:
+    observation_size: int = 39  # relocate's sizes by default
+    action_size: int = 30
+    horizon: int = 400
+    decay: float = 0.99
+    gain: float = 0.05
+    success_radius: float = 0.3
 
 
-def make(name: str, **overrides: Any) -> PointMass:
+class Linear:
+    """A stable linear system s' = decay * s + gain * B a with reward -|s|^2.
+
+    Its default sizes and horizon are relocate's, so the trainers' update cost can be measured
+    at the real batch shapes with (nearly) free physics.
+    """
+
+    def __init__(self, cfg: LinearConfig | None = None, **overrides: Any):
+        self.cfg = dataclasses.replace(cfg or LinearConfig(), **overrides)
+        c = self.cfg
+        if c.action_size > c.observation_size:
+            raise ValueError(f"action_size ({c.action_size}) must be <= observation_size ({c.observation_size})")
+        self.observation_size = c.observation_size
+        self.action_size = c.action_size
+        # Actions drive the first action_size state dimensions; the rest only decay.
+        self._b = jnp.eye(c.observation_size, c.action_size)
+
+    @property
+    def horizon(self) -> int:
+        return self.cfg.horizon
+
+    def reset(self, key: jax.Array) -> State:
+        s = jax.random.normal(key, (self.cfg.observation_size,))
+        zero = jnp.zeros(())
+        return State(physics=s, obs=s, reward=zero, done=zero, metrics={"success": zero}, info={})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        c = self.cfg
+        s = c.decay * state.physics + c.gain * self._b @ jnp.clip(action, -1.0, 1.0)
+        norm2 = jnp.sum(s**2)
+        success = (jnp.sqrt(norm2) < c.success_radius).astype(jnp.float32)
+        return state.replace(physics=s, obs=s, reward=-norm2, metrics={"success": success})
+
+
+ENVS = {"toy-pointmass": PointMass, "toy-linear": Linear}
+
+
+def make(name: str, **overrides: Any) -> PointMass | Linear:
     """Builds toy env ``name`` (one of :data:`ENVS`), config fields as keywords."""
     if name not in ENVS:
         raise ValueError(f"unknown toy env {name!r}; toy envs: {sorted(ENVS)}")
