@@ -8,6 +8,8 @@ count low. Reference numbers on this env: random policy return about -3, expert 
 
 from __future__ import annotations
 
+import time
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -63,11 +65,14 @@ def trpo_run(env):
     keys = _keys()
     keys = jnp.concatenate([keys, keys[:1], keys[:1]])
     max_kl = jnp.array([0.01] * (SEEDS + 1) + [0.002])
-    calls = []
-    state, metrics = _run(
-        _config("trpo"), env, None, keys, {"trpo.max_kl": max_kl}, callback=calls.append
-    )
-    return state, metrics, calls
+    calls, stamps = [], []
+
+    def callback(m):
+        calls.append(m)
+        stamps.append(time.perf_counter())
+
+    state, metrics = _run(_config("trpo"), env, None, keys, {"trpo.max_kl": max_kl}, callback=callback)
+    return state, metrics, (calls, stamps, time.perf_counter())
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +113,9 @@ def test_swept_max_kl_is_applied_per_element(trpo_run):
 
 
 def test_metrics_stream_batched_to_the_callback(trpo_run):
-    _, metrics, calls = trpo_run
+    _, metrics, (calls, stamps, returned) = trpo_run
+    # Streamed while the program runs, not delivered together when it returns.
+    assert stamps[-1] - stamps[0] > 0.3 * (returned - stamps[0])
     train_calls = [c for c in calls if "train/return" in c]
     eval_calls = [c for c in calls if "eval/return" in c]
     assert len(train_calls) == NUM_ITERS and len(eval_calls) == NUM_ITERS // EVAL_EVERY
