@@ -8,6 +8,7 @@ success): pure JAX functions of the physics state, identical for both backends.
 from __future__ import annotations
 
 import dataclasses
+import dataclasses
 from typing import Any
 
 import jax
@@ -50,6 +51,24 @@ class AdroitTask:
         self.palm_site = model.site(scene.PALM_SITE).id
         obs = jax.eval_shape(lambda: self.observe(self._init, self._empty_info()))
         self._observation_size = int(obs.shape[-1])
+
+    def mjx_compatible_model(self) -> mujoco.MjModel:
+        """A copy of the model that ``mjx.put_model`` accepts (inverse dynamics, gradients).
+
+        Same bodies, joints, actuators and geoms; contact sensors become placeholders and the
+        cone is pyramidal when this env runs natively with elliptic cones.
+        """
+        if self.cfg.physics.backend == "mjx":
+            return self.mj_model
+        if getattr(self, "_mjx_model_copy", None) is None:
+            spec = self.build_spec()
+            scene.mjx_compatible(spec)
+            model = spec.compile()
+            physics_lib.apply_options(
+                model, dataclasses.replace(self.cfg.physics, backend="mjx", solver="newton",
+                                           noslip_iterations=0))
+            self._mjx_model_copy = model
+        return self._mjx_model_copy
 
     # ----- contract --------------------------------------------------------------------
     @property

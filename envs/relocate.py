@@ -44,6 +44,9 @@ class RelocateConfig:
     object_scale: float = 0.8
     friction: tuple[float, float, float] = (1.0, 0.5, 0.01)
     collision: str = "primitives"  # "primitives" | "hull": the object's collision geometry
+    object_margin: float = 0.0  # contact margin of the object geoms (DexMV's default 0.003)
+    object_solref: tuple[float, float] = (-6000.0, -300.0)  # DexMV: direct stiffness/damping
+    object_condim: int = 4
     horizon: int = 400
     randomness_scale: float | None = None  # None: 0.25, or 0.1 for the mustard bottle (DexMV)
     target_low: tuple[float, float, float] = (-0.30, -0.15, 0.15)
@@ -86,6 +89,7 @@ class Relocate(AdroitTask):
         # DexMV places the object at the unscaled half height: scaled objects drop a few mm.
         objects.add_object(spec, cfg.obj, scale=cfg.object_scale, friction=cfg.friction,
                            collision=cfg.collision, body_name="object",
+                           margin=cfg.object_margin, solref=cfg.object_solref, condim=cfg.object_condim,
                            pos=(0.0, 0.0, info.size[2] / 2))
         objects.add_target_marker(spec, cfg.obj, scale=cfg.object_scale, body_name="target")
         self.sensors = scene.add_sensors(spec, [
