@@ -333,7 +333,8 @@ def place_palm(
     palm_pts = jnp.asarray(hand_model.PALM_SURFACE_LOCAL, R_wrist.dtype) * scale
     jr = cfg.joint_radius * scale
     reach = 0.3
-    knuckle_idx = jnp.array([0, 1, 5, 9, 13, 17])
+    knuckle_idx = jnp.array([0, 1, 2, 5, 9, 13, 17])  # wrist, thumb CMC/MCP, finger MCPs
+    table_idx = jnp.array([0, 1, 5, 9, 13, 17])  # the thumb MCP may hang lower; close_grasp opens it
 
     def wrist_at(d):
         return rotations.se3(R_wrist, aim + d * dorsal - R_wrist @ local)
@@ -351,7 +352,7 @@ def place_palm(
     # Moving up never brings the hand closer to a resting object it faces from the side or top.
     kp, _ = hand_model.forward_kinematics(W, angles, shape)
     pp = rotations.se3_apply(W, palm_pts)
-    low = jnp.minimum(jnp.min(kp[knuckle_idx, 2]), jnp.min(pp[:, 2])) - jr
+    low = jnp.minimum(jnp.min(kp[table_idx, 2]), jnp.min(pp[:, 2])) - jr
     return W.at[2, 3].add(jnp.maximum(-low, 0.0))
 
 
