@@ -14,11 +14,11 @@ pytestmark = pytest.mark.slow
 def test_bench_train_prints_throughput_table(tmp_path, capsys):
     out = tmp_path / "rows.json"
     rows = bench_train.main(
-        ["--env", "toy-pointmass", "--algo", "trpo,gail", "--num-traj", "8", "--iters", "1", "--num-demos", "4", "--json", str(out)]
+        ["--env", "toy-pointmass", "--algo", "dapg", "--num-traj", "8", "--iters", "1", "--num-demos", "4", "--json", str(out)]
     )
     table = capsys.readouterr().out
-    assert "| toy-pointmass | trpo | 8 x 50 |" in table and "| toy-pointmass | gail | 8 x 50 |" in table
-    assert [r["algo"] for r in rows] == ["trpo", "gail"]
+    assert "| env | algo | traj x T |" in table and "| toy-pointmass | dapg | 8 x 50 |" in table
+    assert [r["algo"] for r in rows] == ["dapg"]
     for r in rows:
         assert r["env_steps_per_s"] > 0 and r["physics_steps_per_s"] >= r["env_steps_per_s"]
         assert 0.0 <= r["physics_share"] and 0.0 <= r["update_share"] <= 1.0
