@@ -121,7 +121,7 @@ def ar1(key: jax.Array, shape: tuple[int, ...], num_frames: int, rho: float) -> 
     k0, k1 = jax.random.split(key)
     x0 = jax.random.normal(k0, shape)
     eps = jax.random.normal(k1, (num_frames - 1,) + shape)
-    c = float(np.sqrt(1.0 - rho * rho))
+    c = jnp.sqrt(1.0 - rho * rho)
 
     def step(x, e):
         x = rho * x + c * e
@@ -131,13 +131,11 @@ def ar1(key: jax.Array, shape: tuple[int, ...], num_frames: int, rho: float) -> 
     return jnp.concatenate([x0[None], xs], axis=0)
 
 
-def dropout_mask(key: jax.Array, num_frames: int, rate: float, max_frames: int) -> jax.Array:
+def dropout_mask(key: jax.Array, num_frames: int, rate, max_frames) -> jax.Array:
     """``[T]`` 1.0 where the detector sees the hand; runs of 1..max_frames zeros start at ``rate``."""
-    if rate <= 0:
-        return jnp.ones((num_frames,), jnp.float32)
     k1, k2 = jax.random.split(key)
     start = jax.random.uniform(k1, (num_frames,)) < rate
-    run = jax.random.randint(k2, (num_frames,), 1, max_frames + 1)
+    run = jax.random.randint(k2, (num_frames,), 1, jnp.maximum(max_frames, 1) + 1)
     t = jnp.arange(num_frames)
     # Frame t is dropped if some start s <= t has s + run[s] > t.
     covered = jnp.any(
@@ -146,31 +144,47 @@ def dropout_mask(key: jax.Array, num_frames: int, rate: float, max_frames: int) 
     return 1.0 - covered.astype(jnp.float32)
 
 
-def _noise_one(key, demo: data.HumanDemo, cfg: NoiseConfig) -> data.HumanDemo:
+def _params(cfg: NoiseConfig, fps: float) -> dict[str, jax.Array]:
+    """The numbers of a setting as arrays, so every setting runs in one compiled program."""
+    rho = float(np.exp(-1.0 / (fps * cfg.corr_time_s))) if cfg.corr_time_s > 0 else 0.0
+    f32 = functools.partial(jnp.asarray, dtype=jnp.float32)
+    return {
+        "rho": f32(rho),
+        "sigma": f32(error_scale(cfg)),
+        "basis": f32(_camera_basis(cfg.camera_dir)),  # rows x, y, depth
+        "aniso": f32([1.0, 1.0, cfg.depth_ratio]),
+        "weights": f32(_joint_weights(cfg.tip_weight)),
+        "g": f32(cfg.global_fraction),
+        "dropout_rate": f32(cfg.dropout_rate),
+        "dropout_max": jnp.asarray(cfg.dropout_max_frames, jnp.int32),
+        "frame_rot": f32(np.deg2rad(cfg.frame_rot_deg)),
+        "object_pos": f32(cfg.object_pos_mm / 1000.0),
+        "object_rot": f32(np.deg2rad(cfg.object_rot_deg)),
+    }
+
+
+def _noise_one(key, demo: data.HumanDemo, p: dict[str, jax.Array]) -> data.HumanDemo:
     T = demo.num_frames
     keys = jax.random.split(key, 6)
-    rho = float(np.exp(-1.0 / (demo.fps * cfg.corr_time_s))) if cfg.corr_time_s > 0 else 0.0
-    sigma = error_scale(cfg)
-    basis = jnp.asarray(_camera_basis(cfg.camera_dir), jnp.float32)  # rows x, y, depth
-    aniso = jnp.asarray([1.0, 1.0, cfg.depth_ratio], jnp.float32)
-    w = jnp.asarray(_joint_weights(cfg.tip_weight), jnp.float32)
-    g = cfg.global_fraction
+    rho = p["rho"]
     shared = ar1(keys[0], (1, 3), T, rho)
     local = ar1(keys[1], (21, 3), T, rho)
-    cam_err = sigma * (np.sqrt(g) * shared + np.sqrt(1.0 - g) * w[None, :, None] * local) * aniso
-    err = cam_err @ basis  # camera axes -> world
+    g = p["g"]
+    w = p["weights"]
+    cam_err = p["sigma"] * (jnp.sqrt(g) * shared + jnp.sqrt(1.0 - g) * w[None, :, None] * local) * p["aniso"]
+    err = cam_err @ p["basis"]  # camera axes -> world
     kp = demo.keypoints + err
-    visible = dropout_mask(keys[2], T, cfg.dropout_rate, cfg.dropout_max_frames)
+    visible = dropout_mask(keys[2], T, p["dropout_rate"], p["dropout_max"])
     mask = demo.mask * visible
     out = demo.replace(keypoints=jnp.where(visible[:, None, None] > 0, kp, jnp.nan), mask=mask)
     if demo.joint_frames is not None:
-        rot = ar1(keys[3], (3,), T, rho) * np.deg2rad(cfg.frame_rot_deg)
+        rot = ar1(keys[3], (3,), T, rho) * p["frame_rot"]
         R = rotations.so3_exp(rot)[:, None] @ demo.joint_frames[..., :3, :3]
         frames = rotations.se3(R, out.keypoints[:, kpmod.FRAME_KEYPOINTS, :])
         out = out.replace(joint_frames=frames)
     if demo.object_pose is not None:
-        dp = ar1(keys[4], (3,), T, rho) * cfg.object_pos_mm / 1000.0
-        dr = ar1(keys[5], (3,), T, rho) * np.deg2rad(cfg.object_rot_deg)
+        dp = ar1(keys[4], (3,), T, rho) * p["object_pos"]
+        dr = ar1(keys[5], (3,), T, rho) * p["object_rot"]
         pose = demo.object_pose
         out = out.replace(
             object_pose=rotations.se3(rotations.so3_exp(dr) @ pose[:, :3, :3], pose[:, :3, 3] + dp)
@@ -191,15 +205,15 @@ def add_noise(demo: data.HumanDemo, key: jax.Array, noise: str | NoiseConfig | N
     n = int(np.prod(batch)) if batch else 1
     keys = jax.random.split(key, n)
     keys = keys.reshape(batch + keys.shape[1:]) if batch else key
-    return _add_noise_jit(keys, demo, cfg)
+    return _add_noise_jit(keys, demo, _params(cfg, demo.fps))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def _add_noise_jit(keys, demo: data.HumanDemo, cfg: NoiseConfig) -> data.HumanDemo:
-    fn = functools.partial(_noise_one, cfg=cfg)
+@jax.jit
+def _add_noise_jit(keys, demo: data.HumanDemo, p: dict[str, jax.Array]) -> data.HumanDemo:
+    fn = _noise_one
     for _ in demo.batch_shape:
-        fn = jax.vmap(fn)
-    return fn(keys, demo)
+        fn = jax.vmap(fn, in_axes=(0, 0, None))
+    return fn(keys, demo, p)
 
 
 def mpjpe(estimate: jax.Array, reference: jax.Array, mask: jax.Array | None = None) -> jax.Array:
