@@ -12,15 +12,17 @@ world is DexMV's ``YCB_ORIENTATION``. How the rotations were found:
 - sugar box, tomato can, mug, banana, foam brick: none needed (raw extents already match).
 - mustard bottle: -65.5 deg about z, the yaw of its oriented bounding box (OBB extents
   0.0577 x 0.0958 x 0.1914 against DexMV's 0.0576 x 0.0959 x 0.1913).
-- large clamp: the OBB rotation (rotation vector (0.87, -5.51, 81.47) deg; the scan lies
+- large clamp: an OBB rotation (rotation vector (-5.74, -0.91, -98.40) deg; the scan lies
   tilted by 5.5 deg, so a rotation about z alone leaves its height 2.8 mm too large).
 - potted meat can: 87.4 deg about z (OBB yaw), which turns it into DexMV's
   (0.0576, 0.1015, 0.0835) box from DexMV's own ``YCB_SIZE`` table.
-- Each OBB yaw is defined up to 180 deg; the smaller rotation is used. The mug is checked:
-  its handle points along +x, as in DexMV's primitive mug (``build_mug`` puts the handle
-  boxes at x = +0.054..0.062), so DexMV's 90 deg rest yaw turns it to +y, away from the
-  hand. For the mustard bottle and the clamp the 180 deg choice could not be checked
-  against DexMV's meshes (a clamp or bottle turned by 180 deg has the same extents).
+- Each OBB yaw is defined up to 180 deg. The mug is checked: its handle points along +x, as
+  in DexMV's primitive mug (``build_mug`` puts the handle boxes at x = +0.054..0.062), so
+  DexMV's 90 deg rest yaw turns it to +y, away from the hand. The clamp's jaws point to -x
+  (so DexMV's 180 deg rest yaw turns them to +x): of the two choices this one lets DexMV's
+  released clamp policy succeed more often (0.88 against 0.84 and 0.73 against 0.46 in
+  two 50- and 30-episode comparisons). The mustard bottle uses the smaller rotation; its
+  two choices gave the same success within noise.
 
 **Collision geometry** (``collision=``):
 
@@ -73,6 +75,9 @@ PRIMITIVE_BOX_BUDGET = 12  # boxes per object in "primitives" mode (the mug's co
 HULL_MAX_VERTICES = 64
 
 REFERENCE_SCALE = 0.8  # DexMV's object scale, at which its masses are given
+# DexMV's pour task uses the mug's collision version v2, which weighs 1.007 kg at scale 1.0
+# (its relocate mug, v0, weighs 0.417 kg at 0.8): pass ``mass_at_08=POUR_MUG_MASS_AT_08``.
+POUR_MUG_MASS_AT_08 = 1.007 * REFERENCE_SCALE**3
 _DENSITY = 1000.0
 
 
@@ -109,6 +114,7 @@ class ObjectGeoms:
       name: the object (``ALL_OBJECTS``), or ``"container_mug"``.
       collision: ``"primitives"`` or ``"hull"``.
       joint: the free joint's name, or None for a static object.
+      mass_at_08: the mass rule used (kg at scale 0.8; mass = mass_at_08 * (scale/0.8)**3).
     """
 
     body_name: str
@@ -118,6 +124,7 @@ class ObjectGeoms:
     name: str = ""
     collision: str = "primitives"
     joint: str | None = None
+    mass_at_08: float | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -151,7 +158,7 @@ _ALIGN_ROTVEC_DEG = {
     "mustard_bottle": (0.0, 0.0, -65.5),
     "sugar_box": (0.0, 0.0, 0.0),
     "tomato_soup_can": (0.0, 0.0, 0.0),
-    "large_clamp": (0.87, -5.51, 81.47),
+    "large_clamp": (-5.7371, -0.9059, -98.3991),
     "mug": (0.0, 0.0, 0.0),
     "banana": (0.0, 0.0, 0.0),
     "potted_meat_can": (0.0, 0.0, 87.4),
@@ -191,7 +198,8 @@ def _yaw_quat(deg: float) -> tuple[float, float, float, float]:
 
 
 def _box(half, pos, yaw: float = 0.0, quat=None) -> Primitive:
-    q = _yaw_quat(yaw) if quat is None else tuple(float(x) for x in quat)
+    q = np.asarray(_yaw_quat(yaw) if quat is None else quat, float)
+    q = tuple(float(x) for x in q / np.linalg.norm(q))  # MuJoCo stores unit quaternions
     return Primitive("box", tuple(float(x) for x in half), tuple(float(x) for x in pos), q)
 
 
@@ -248,34 +256,39 @@ def _mug_primitives() -> list[Primitive]:
 
 # Fitted on the aligned meshes (slices / segment-wise bounds of 200k surface samples).
 _FITTED = {
-    # Per height slab a cross of two boxes (a rounded cross-section as a two-step
-    # staircase), then single boxes for the shoulder, neck and cap.
+    # Fitted to the scan's convex hull (DexMV's collision for it is two convex pieces; fitted
+    # to the raw scan, with its waist, DexMV's released policy succeeded less often): per
+    # height slab a three-step staircase of boxes for the rounded cross-section, then the
+    # shoulder (two slabs), neck and cap.
     "mustard_bottle": (
-        _box((0.0288, 0.0251, 0.0218), (-0.0003, 0.0001, -0.0738)),
-        _box((0.0202, 0.0479, 0.0218), (-0.0003, 0.0001, -0.0738)),
-        _box((0.0257, 0.0227, 0.0240), (-0.0002, -0.0001, -0.0280)),
-        _box((0.0199, 0.0453, 0.0240), (-0.0002, -0.0001, -0.0280)),
-        _box((0.0261, 0.0239, 0.0220), (0.0005, -0.0002, 0.0180)),
-        _box((0.0195, 0.0478, 0.0220), (0.0005, -0.0002, 0.0180)),
-        _box((0.0281, 0.0404, 0.0045), (0.0007, -0.0002, 0.0445)),
-        _box((0.0286, 0.0323, 0.0045), (0.0005, -0.0002, 0.0535)),
-        _box((0.0234, 0.0233, 0.0097), (0.0003, -0.0002, 0.0678)),
-        _box((0.0125, 0.0123, 0.0091), (0.0008, -0.0001, 0.0866)),
+        _box((0.0290, 0.0216, 0.0338), (-0.0001, 0.0, -0.0618)),
+        _box((0.0188, 0.0479, 0.0338), (-0.0001, 0.0, -0.0618)),
+        _box((0.0239, 0.0347, 0.0338), (-0.0001, 0.0, -0.0618)),
+        _box((0.0289, 0.0191, 0.0340), (0.0002, -0.0001, 0.0060)),
+        _box((0.0173, 0.0479, 0.0340), (0.0002, -0.0001, 0.0060)),
+        _box((0.0231, 0.0335, 0.0340), (0.0002, -0.0001, 0.0060)),
+        _box((0.0287, 0.0212, 0.0060), (0.0004, -0.0002, 0.0460)),
+        _box((0.0201, 0.0405, 0.0060), (0.0004, -0.0002, 0.0460)),
+        _box((0.0282, 0.0335, 0.0060), (0.0004, -0.0002, 0.0580)),
+        _box((0.0238, 0.0265, 0.0065), (0.0005, -0.0001, 0.0705)),
+        _box((0.0184, 0.0189, 0.0093), (0.0006, -0.0001, 0.0863)),
     ),
     # The scan is slightly skewed: one box along its oriented bounding box.
     "sugar_box": (
         _box((0.0226, 0.0461, 0.0881), (-0.0001, 0.0002, -0.0004),
              quat=(0.99952, -0.00606, -0.01745, -0.02478)),
     ),
-    # Handles (rounded tips: the boxes stop 5 mm short), two boxes per jaw, the pivot.
+    # Handles (their rounded tips as narrower boxes), two boxes per jaw, the pivot.
     "large_clamp": (
-        _box((0.0417, 0.0097, 0.0173), (-0.0355, 0.0337, 0.0005), yaw=147.0),
-        _box((0.0415, 0.0096, 0.0172), (-0.0356, -0.0336, 0.0003), yaw=-147.0),
-        _box((0.0260, 0.0120, 0.0137), (0.0134, 0.0258, 0.0005), yaw=14.4),
-        _box((0.0271, 0.0098, 0.0134), (0.0571, 0.0146, 0.0001), yaw=-29.9),
-        _box((0.0258, 0.0117, 0.0129), (0.0133, -0.0254, 0.0004), yaw=-14.4),
-        _box((0.0266, 0.0097, 0.0134), (0.0562, -0.0147, -0.0001), yaw=29.9),
-        _box((0.0131, 0.0126, 0.0179), (0.0045, 0.0, -0.0001)),
+        _box((0.0417, 0.0097, 0.0173), (0.0355, -0.0337, 0.0005), yaw=147.0),
+        _box((0.0415, 0.0096, 0.0172), (0.0356, 0.0336, 0.0003), yaw=-147.0),
+        _box((0.0260, 0.0120, 0.0137), (-0.0134, -0.0258, 0.0005), yaw=14.4),
+        _box((0.0271, 0.0098, 0.0134), (-0.0571, -0.0146, 0.0001), yaw=-29.9),
+        _box((0.0258, 0.0117, 0.0129), (-0.0133, 0.0254, 0.0004), yaw=-14.4),
+        _box((0.0266, 0.0097, 0.0134), (-0.0562, 0.0147, -0.0001), yaw=29.9),
+        _box((0.0131, 0.0126, 0.0179), (-0.0045, 0.0, -0.0001)),
+        _box((0.0060, 0.0050, 0.0120), (0.0721, -0.0575, 0.0005), yaw=147.0),  # handle tips
+        _box((0.0060, 0.0050, 0.0120), (0.0721, 0.0573, 0.0003), yaw=-147.0),
     ),
     "potted_meat_can": (
         _box((0.0287, 0.0406, 0.0418), (0.0, 0.0, 0.0)),
@@ -303,7 +316,7 @@ _HULL_GROUPS = {
     "potted_meat_can": None,
     "foam_brick": None,
     "mug": (tuple(range(9)), (9, 10, 11)),  # body (walls + floor), handle
-    "large_clamp": ((0,), (1,), (2, 3), (4, 5), (6,)),
+    "large_clamp": ((0, 7), (1, 8), (2, 3), (4, 5), (6,)),
     "banana": ((0, 1), (2,), (3, 4)),
 }
 
@@ -345,9 +358,10 @@ def object_info(name: str) -> ObjectInfo:
     return info
 
 
-def object_mass(name: str, scale: float) -> float:
-    """Mass (kg) at ``scale``: DexMV's mass at 0.8 times ``(scale/0.8)**3``."""
-    return object_info(name).mass_at_08 * (scale / REFERENCE_SCALE) ** 3
+def object_mass(name: str, scale: float, mass_at_08: float | None = None) -> float:
+    """Mass (kg) at ``scale``: DexMV's mass at 0.8 (or ``mass_at_08``) times ``(scale/0.8)**3``."""
+    ref = object_info(name).mass_at_08 if mass_at_08 is None else float(mass_at_08)
+    return ref * (scale / REFERENCE_SCALE) ** 3
 
 
 def collision_primitives(name: str, *, scale: float = 1.0) -> tuple[Primitive, ...]:
@@ -521,7 +535,7 @@ def add_object(spec: mujoco.MjSpec, name: str, *, scale: float = 0.8,
                body_name: str = "object", parent: mujoco.MjsBody | None = None,
                pos=None, quat=None, free: bool = True,
                solref=(-6000.0, -300.0), condim: int = 4, margin: float = 0.0,
-               rgba=None, visual: bool = True) -> ObjectGeoms:
+               rgba=None, visual: bool = True, mass_at_08: float | None = None) -> ObjectGeoms:
     """Adds a YCB object body (collision geoms, visual mesh, explicit inertia) to ``spec``.
 
     Args:
@@ -541,6 +555,8 @@ def add_object(spec: mujoco.MjSpec, name: str, *, scale: float = 0.8,
       margin: collision geom margin (keep 0 for geoms that may touch meshes under MJX).
       rgba: visual colour (default per object).
       visual: add the visual mesh geom.
+      mass_at_08: mass at scale 0.8 instead of DexMV's relocate mass (e.g.
+        :data:`POUR_MUG_MASS_AT_08`); the inertia follows the mesh either way.
 
     Returns:
       The names of what was added.
@@ -563,7 +579,9 @@ def add_object(spec: mujoco.MjSpec, name: str, *, scale: float = 0.8,
     body.name = body_name
     body.pos = np.asarray(pos, float)
     body.quat = np.asarray(quat, float)
-    mass = object_mass(name, scale)
+    if mass_at_08 is not None and not (np.isfinite(mass_at_08) and mass_at_08 > 0):
+        raise ValueError(f"mass_at_08 must be a positive number, got {mass_at_08!r}")
+    mass = object_mass(name, scale, mass_at_08)
     diag, iquat, ipos = _principal_inertia(name, scale, mass)
     body.explicitinertial = True
     body.mass = mass
@@ -615,7 +633,8 @@ def add_object(spec: mujoco.MjSpec, name: str, *, scale: float = 0.8,
         g.group = 1
         g.rgba = np.asarray(_RGBA[name] if rgba is None else rgba, float)
     return ObjectGeoms(body_name=body_name, collision_geoms=tuple(names), visual_geom=visual_name,
-                       scale=float(scale), name=name, collision=collision, joint=joint_name)
+                       scale=float(scale), name=name, collision=collision, joint=joint_name,
+                       mass_at_08=mass / (scale / REFERENCE_SCALE) ** 3)
 
 
 def add_target_marker(spec: mujoco.MjSpec, name: str, *, scale: float = 0.8,
@@ -895,9 +914,10 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
     ``scale**5``, exactly as a model rebuilt at that scale; ``body_invweight0`` and
     ``dof_invweight0`` (which MuJoCo derives at compile time and MJX uses to regularise
     contacts) are recomputed. Not included: the visual mesh (fixed at the built scale), the
-    initial pose (``qpos0``/``body_pos``: the env sets the object pose at reset) and
-    ``stat`` (MuJoCo C uses ``stat.meaninertia`` only to scale solver tolerances; MJX does
-    not read it).
+    initial pose (``qpos0``/``body_pos``: the env sets the object pose at reset), ``stat``
+    (MuJoCo C uses ``stat.meaninertia`` only to scale solver tolerances; MJX does not read
+    it), ``dof_length`` (not in MJX; MuJoCo C's characteristic length of rotational dofs)
+    and the tracking offsets of cameras and lights (``cam_poscom0``, ``light_poscom0``).
 
     Args:
       model: the compiled ``mujoco.MjModel`` or ``mjx.Model`` containing the object.
@@ -905,7 +925,8 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
       scale: the new object scale (scalar; may be a traced jax value).
       friction: ``[3]`` new friction of the collision geoms, or None to keep.
       name: another object to put in the same slots ("primitives" mode; all objects except
-        the banana share one layout), or None for the built object.
+        the banana share one layout; it gets DexMV's relocate mass), or None for the built
+        object (with the mass it was built with).
     """
     if geoms.collision != "primitives" and name not in (None, geoms.name):
         raise ValueError("switching objects needs collision='primitives' (hull meshes are static)")
@@ -959,7 +980,8 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
         fields["geom_friction"] = put("geom_friction", geom_ids, fr)
 
     # dynamics of the (possibly other) object at the new scale
-    mass1 = object_info(target).mass_at_08 / REFERENCE_SCALE**3
+    ref = geoms.mass_at_08 if (name is None and geoms.mass_at_08) else object_info(target).mass_at_08
+    mass1 = ref / REFERENCE_SCALE**3
     mass = mass1 * scale**3
     diag1, iquat, com1 = _principal_inertia(target, 1.0, mass1)
     diag = xp.asarray(diag1) * scale**5
