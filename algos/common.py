@@ -163,6 +163,22 @@ def policy_samples_only(advantages: jax.Array, obs_size: int, action_size: int) 
     )
 
 
+def with_demo_samples(
+    advantages: jax.Array,
+    demo_obs: jax.Array,
+    demo_actions: jax.Array,
+    weight: jax.Array,
+    adv_w: jax.Array,
+) -> TermOutput:
+    """DAPG's augmentation: demo samples with advantage ``weight``, all scaled by ``adv_w``."""
+    return TermOutput(
+        advantages=adv_w * advantages,
+        extra_obs=demo_obs,
+        extra_actions=demo_actions,
+        extra_advantages=jnp.full((demo_obs.shape[0],), adv_w * weight),
+    )
+
+
 def trpo_term(obs_size: int, action_size: int) -> Term:
     """Plain TRPO: the whitened advantages unchanged, no extra samples."""
 

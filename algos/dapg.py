@@ -17,18 +17,11 @@ from algos.demos import FlatDemos
 def dapg_term(cfg: DAPGTrainConfig, demos: FlatDemos) -> common.Term:
     demo_obs = jnp.asarray(demos.obs)
     demo_actions = jnp.asarray(demos.actions)
-    ones = jnp.ones((demo_obs.shape[0],), jnp.float32)
 
     def apply(aux, key, traj, advantages, iteration, hparams):
         del key, traj
         weight = common.demo_weight(hparams, "dapg", iteration)
-        adv_w = hparams["dapg.adv_w"]
-        out = common.TermOutput(
-            advantages=adv_w * advantages,
-            extra_obs=demo_obs,
-            extra_actions=demo_actions,
-            extra_advantages=adv_w * weight * ones,
-        )
+        out = common.with_demo_samples(advantages, demo_obs, demo_actions, weight, hparams["dapg.adv_w"])
         return aux, out, {"dapg/demo_weight": weight}
 
     def prepare_policy(key, policy_params):

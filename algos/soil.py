@@ -109,7 +109,6 @@ def soil_term(cfg: SOILTrainConfig, demos: FlatDemos, obs_size: int, action_size
         raise ValueError("SOIL needs demos with at least two consecutive valid steps")
     demo_obs = jnp.asarray(demos.pair_obs)
     demo_next_obs = jnp.asarray(demos.pair_next_obs)
-    ones = jnp.ones((demo_obs.shape[0],), jnp.float32)
     optimizer = common.adam(c.learning_rate, c.weight_decay)
 
     def init(key):
@@ -130,13 +129,7 @@ def soil_term(cfg: SOILTrainConfig, demos: FlatDemos, obs_size: int, action_size
         aux, loss = fit_inverse_model(aux, optimizer, key, c.steps, c.batch_size)
         labels = inverse_model_apply(aux.params, demo_obs, demo_next_obs)
         weight = common.demo_weight(hparams, "soil", iteration)
-        adv_w = hparams["soil.adv_w"]
-        out = common.TermOutput(
-            advantages=adv_w * advantages,
-            extra_obs=demo_obs,
-            extra_actions=labels,
-            extra_advantages=adv_w * weight * ones,
-        )
+        out = common.with_demo_samples(advantages, demo_obs, labels, weight, hparams["soil.adv_w"])
         return aux, out, {"soil/inverse_loss": loss, "soil/demo_weight": weight}
 
     return common.Term(

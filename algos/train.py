@@ -97,6 +97,20 @@ class TrainState:
     iteration: jax.Array
 
 
+def _fresh_state(policy: dict, hparams: dict, key: jax.Array, **parts: Any) -> TrainState:
+    """A state before the first iteration; ``parts`` the trainer's models (others ``()``)."""
+    empty = dict(value=(), value_opt=(), policy_opt=(), ng=(), aux=())
+    return TrainState(
+        policy=policy,
+        best_policy=policy,
+        best_return=jnp.full((), -jnp.inf),
+        hparams=hparams,
+        key=key,
+        iteration=jnp.zeros((), jnp.int32),
+        **(empty | parts),
+    )
+
+
 class TrainFns(NamedTuple):
     """Pure functions of one configured trainer (jit and vmap them as needed).
 
@@ -218,7 +232,7 @@ def make_train_fns(
     *,
     callback: Callback | None = None,
 ) -> TrainFns:
-    """Builds ``init``/``run``/``evaluate`` of the trainer ``cfg.algo`` (see the module docstring).
+    """Builds ``init``/``run``/``step``/``evaluate`` of trainer ``cfg.algo`` (see the module docstring).
 
     Args:
       cfg: from :func:`algos.default_config` (plus overrides).
@@ -317,18 +331,14 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
         k_pol, k_val, k_aux, k_prep, key = jax.random.split(key, 5)
         policy = term.prepare_policy(k_prep, new_policy(k_pol))
         value = networks.value_init(k_val, obs_size, vcfg.hidden)
-        return TrainState(
-            policy=policy,
+        return _fresh_state(
+            policy,
+            hparams,
+            key,
             value=value,
             value_opt=value_opt.init(value),
-            policy_opt=(),
             ng=ng.init(policy),
             aux=term.init(k_aux),
-            best_policy=policy,
-            best_return=jnp.full((), -jnp.inf),
-            hparams=hparams,
-            key=key,
-            iteration=jnp.zeros((), jnp.int32),
         )
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:
@@ -411,19 +421,7 @@ def _bc_fns(cfg: BCTrainConfig, flat: FlatDemos, new_policy, emit):
         policy = new_policy(k_pol)
         if cfg.bc.set_log_std:
             policy = dict(policy, log_std=bc.log_std_from_demos(demo_actions, cfg.policy.min_log_std))
-        return TrainState(
-            policy=policy,
-            value=(),
-            value_opt=(),
-            policy_opt=optimizer.init(policy),
-            ng=(),
-            aux=(),
-            best_policy=policy,
-            best_return=jnp.full((), -jnp.inf),
-            hparams=hparams,
-            key=key,
-            iteration=jnp.zeros((), jnp.int32),
-        )
+        return _fresh_state(policy, hparams, key, policy_opt=optimizer.init(policy))
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:
         key, k = jax.random.split(state.key)

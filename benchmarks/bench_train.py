@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 import algos  # noqa: E402
 from algos import rollout  # noqa: E402
 from algos.demos import load_demos  # noqa: E402
+from benchmarks.bench_env import env_rollout_fn  # noqa: E402
 from dexmv_jax.config import apply_overrides  # noqa: E402
 from envs import toy  # noqa: E402
 
@@ -99,18 +100,7 @@ def bench(env: Any, algo: str, num_traj: int, iters: int, demos: Any, overrides:
     key = jax.random.key(0)
     state = jax.jit(fns.init)(key)
 
-    @jax.jit
-    def physics(key):
-        k_reset, k_act = jax.random.split(key)
-        s = jax.vmap(env.reset)(jax.random.split(k_reset, num_traj))
-
-        def step(s, k):
-            a = jax.random.uniform(k, (num_traj, env.action_size), minval=-1.0, maxval=1.0)
-            s = jax.vmap(env.step)(s, a)
-            return s, s.reward
-
-        return jax.lax.scan(step, s, jax.random.split(k_act, env.horizon))[1]
-
+    physics = env_rollout_fn(env, num_traj, int(env.horizon))
     roll = jax.jit(lambda p, k: rollout.rollout(env, p, k, num_traj).rewards)
     step = jax.jit(fns.step)
     _, t_phys = _time(physics, key, iters=iters)
