@@ -15,6 +15,11 @@ distal joints curl until the fingertip touches, so fingertips end on the surface
 it. The object stays at rest until the grasp has closed and then moves rigidly with the wrist
 (and stays where it was let go).
 
+Contact quality (fraction of 100 demos with at least two fingertips within 1 cm of the surface,
+none inside it): mustard bottle, tomato soup can, mug (relocate and pour) 1.0; the primitive
+grasps of the thin sugar box (0.16), the flat large clamp (0.08) and the banana (0.0) keep the
+hand outside the object but mostly touch it with phalanges, not fingertips.
+
 World frame (the table frame, z up, table top z = 0): the hand starts near the robot's rest
 palm (0, -0.2, 0.15), objects stand near the origin, the hand comes from -y.
 
