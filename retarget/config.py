@@ -33,7 +33,9 @@ class SolverConfig:
       damping: initial Levenberg-Marquardt damping (relative to diag of the Gauss-Newton matrix).
       damping_up: factor applied to the damping after a rejected step.
       damping_down: factor applied after an accepted step.
-      ftol: converged when the Gauss-Newton model predicts a decrease below ``ftol * f``.
+      ftol: converged when an accepted step decreased ``f`` by less than ``ftol * f`` (or the
+        Gauss-Newton model predicts less). 1e-4 relative is tighter than the SLSQP baseline's
+        ``ftol_abs`` 1e-6 on objectives of 1e-3..1e-2.
       step_tol: converged when the largest accepted joint step is below this (rad or m).
       grad_tol: converged when the largest projected gradient entry is below this.
     """
@@ -43,7 +45,7 @@ class SolverConfig:
     damping: float = 1e-3
     damping_up: float = 4.0
     damping_down: float = 0.3
-    ftol: float = 1e-6
+    ftol: float = 1e-4
     step_tol: float = 1e-5
     grad_tol: float = 1e-8
 

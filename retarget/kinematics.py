@@ -295,14 +295,14 @@ def rotation_jacobian(tree: KinematicTree, fk: FKResult, body: int) -> jax.Array
 
 
 def hand_frame(points: jax.Array) -> jax.Array:
-    """Orthonormal hand frame from wrist, index MCP, middle MCP, little MCP.
+    """Orthonormal hand frame from wrist, index MCP, middle MCP, ring MCP.
 
     The same construction is used for human keypoints and robot links, so the two frames
     correspond by construction: y runs from the wrist to the middle MCP, z is normal to the
-    palm (little->index crossed with y), x = y cross z.
+    palm (ring->index crossed with y), x = y cross z.
 
     Args:
-      points: ``[..., 4, 3]`` wrist, index MCP, middle MCP, little MCP.
+      points: ``[..., 4, 3]`` wrist, index MCP, middle MCP, ring MCP.
 
     Returns:
       ``[..., 3, 3]`` rotation whose columns are the frame axes (x, y, z) in the input frame.

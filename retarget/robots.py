@@ -16,7 +16,8 @@ HUMAN_WRIST = 0
 HUMAN_TIPS = (4, 8, 12, 16, 20)  # thumb, index, middle, ring, little
 HUMAN_MIDDLES = (2, 6, 10, 14, 18)  # thumb MCP, index..little PIP (DexMV / dex-retargeting)
 # Keypoints that span the palm; they define the hand frame on both sides (see kinematics.hand_frame).
-HUMAN_PALM_FRAME = (0, 5, 9, 17)  # wrist, index MCP, middle MCP, little MCP
+# Ring rather than little MCP: the little metacarpal cups (Adroit's LFJ4), the ring one barely moves.
+HUMAN_PALM_FRAME = (0, 5, 9, 13)  # wrist, index MCP, middle MCP, ring MCP
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,7 +45,9 @@ class RobotSpec:
       tips: finger-tip links, thumb, index, middle, ring, little (human 4, 8, 12, 16, 20).
       middles: middle-phalanx links, same finger order (human 2, 6, 10, 14, 18).
       palm_frame_links: robot points that play the human palm-frame keypoints
-        ``HUMAN_PALM_FRAME`` (wrist, index MCP, middle MCP, little MCP).
+        ``HUMAN_PALM_FRAME`` (wrist, index MCP, middle MCP, ring MCP); rigid on the palm.
+      keypoint_links: the robot link that plays each of the 21 human keypoints (synthetic
+        demonstrations and q0 checks).
       grasp_site: palm reference site of the env observations.
       keypoint_chains: per hand joint name, the human keypoints (a, b, c) whose bones a->b and
         b->c bend about that joint; used by the keypoint q0 heuristic. Joints without an entry
@@ -60,6 +63,7 @@ class RobotSpec:
     tips: tuple[Link, ...]
     middles: tuple[Link, ...]
     palm_frame_links: tuple[Link, ...]
+    keypoint_links: tuple[Link, ...]
     grasp_site: str
     keypoint_chains: tuple[tuple[str, tuple[int, int, int]], ...]
     mano_projection: tuple[tuple[str, tuple[int, tuple[float, float, float]]], ...]
@@ -75,6 +79,8 @@ class RobotSpec:
             raise ValueError(f"{self.name}: need 5 tips and 5 middles (thumb..little)")
         if len(self.palm_frame_links) != len(HUMAN_PALM_FRAME):
             raise ValueError(f"{self.name}: palm_frame_links needs {len(HUMAN_PALM_FRAME)} links")
+        if len(self.keypoint_links) != 21:
+            raise ValueError(f"{self.name}: keypoint_links needs 21 links (OpenPose order)")
         for table in (self.keypoint_chains, self.mano_projection):
             for joint, _ in table:
                 if joint not in self.hand_joints:
@@ -141,7 +147,15 @@ ADROIT = RobotSpec(
     palm="palm",
     tips=tuple(Link(f"S_{f}tip", "site") for f in ("th", "ff", "mf", "rf", "lf")),
     middles=tuple(Link(f"{f}middle") for f in ("th", "ff", "mf", "rf", "lf")),
-    palm_frame_links=(Link("palm"), Link("ffknuckle"), Link("mfknuckle"), Link("lfknuckle")),
+    palm_frame_links=(Link("palm"), Link("ffknuckle"), Link("mfknuckle"), Link("rfknuckle")),
+    keypoint_links=(
+        (Link("palm"), Link("thbase"), Link("thmiddle"), Link("thdistal"), Link("S_thtip", "site"))
+        + tuple(
+            l
+            for f in ("ff", "mf", "rf", "lf")
+            for l in (Link(f"{f}knuckle"), Link(f"{f}middle"), Link(f"{f}distal"), Link(f"S_{f}tip", "site"))
+        )
+    ),
     grasp_site="S_grasp",
     keypoint_chains=tuple(_ADROIT_CHAINS),
     mano_projection=_ADROIT_MANO,
@@ -154,3 +168,20 @@ def get_robot(name: str) -> RobotSpec:
     if name not in ROBOTS:
         raise ValueError(f"unknown robot {name!r}; valid robots: {sorted(ROBOTS)}")
     return ROBOTS[name]
+
+
+def gymnasium_adroit_model():
+    """The gymnasium-robotics Adroit relocate model, ready for MJX (noslip off).
+
+    The retargeting tests and benchmarks use it directly; the project's envs build their own
+    scenes with the same first 30 joints.
+    """
+    import os
+
+    import gymnasium_robotics
+    import mujoco
+
+    path = os.path.join(os.path.dirname(gymnasium_robotics.__file__), "envs/assets/adroit_hand/adroit_relocate.xml")
+    model = mujoco.MjModel.from_xml_path(path)
+    model.opt.noslip_iterations = 0  # MJX has no noslip solver
+    return model

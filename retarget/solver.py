@@ -99,28 +99,40 @@ def lm_minimize(
     def cond(s: _LMState):
         return (s.it < max_iters) & ~s.converged
 
-    def body(s: _LMState):
-        free = ~active_set(s.z, s.g)
+    def damped_solve(s: _LMState, free, rhs):
         both = free[:, None] & free[None, :]
         diag = jnp.diagonal(s.H)
         A = jnp.where(both, s.H, 0.0) + jnp.diag(jnp.where(free, s.damping * (diag + 1e-6), 1.0))
-        rhs = jnp.where(free, -s.g, 0.0)
         chol = jnp.linalg.cholesky(A)
-        dz = jax.scipy.linalg.cho_solve((chol, True), rhs)
+        return jax.scipy.linalg.cho_solve((chol, True), jnp.where(free, rhs, 0.0))
+
+    def body(s: _LMState):
+        # pass 1: free = not at a bound that the gradient pushes against
+        free = ~active_set(s.z, s.g)
+        dz = damped_solve(s, free, -s.g)
+        # pass 2: variables the step would carry past a bound stop there; re-solve the rest
+        # for that displacement (plain clipping would spoil the other variables' step)
+        z1 = s.z + dz
+        hit = free & ((z1 < lower) | (z1 > upper))
+        d_hit = jnp.where(hit, jnp.clip(z1, lower, upper) - s.z, 0.0)
+        free = free & ~hit
+        dz = jnp.where(free, damped_solve(s, free, -s.g - s.H @ d_hit), d_hit)
         z_try = jnp.clip(s.z + dz, lower, upper)
         f_try, g_try, H_try, aux_try = fun(z_try)
         accept = jnp.isfinite(f_try) & (f_try < s.f)
         step = jnp.max(jnp.abs(z_try - s.z))
-        dz_used = z_try - s.z
-        predicted = -(s.g @ dz_used + 0.5 * dz_used @ (s.H @ dz_used))
+        predicted = -(s.g @ dz + 0.5 * dz @ (s.H @ dz))  # Gauss-Newton model decrease
         pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(accept, x, y), a, b)
         z, f, g, H, aux = pick((z_try, f_try, g_try, H_try, aux_try), (s.z, s.f, s.g, s.H, s.aux))
         pgrad = jnp.max(jnp.where(active_set(z, g), 0.0, jnp.abs(g)))
-        # the model predicts (almost) no further decrease, or the step / gradient vanished
+        # converged: an accepted step barely helped, or the step / projected gradient vanished, or
+        # the Gauss-Newton model (with damping not inflated by rejections) predicts no decrease
+        tiny = config.ftol * jnp.abs(s.f)
         converged = (
-            (predicted <= config.ftol * jnp.abs(s.f))
+            (accept & ((s.f - f_try) <= tiny))
             | (accept & (step < config.step_tol))
             | (pgrad < config.grad_tol)
+            | ((predicted <= tiny) & (s.damping <= 10.0 * config.damping))
         )
         damping = jnp.where(accept, s.damping * config.damping_down, s.damping * config.damping_up)
         damping = jnp.clip(damping, 1e-9, 1e9)
@@ -278,7 +290,8 @@ def solve_sequence(
         )
         return (z, started | valid), (z, out)
 
-    _, (zs, info) = jax.lax.scan(step, (z0, jnp.asarray(False)), (targets, mask.astype(bool)))
+    init = (z0, jnp.asarray(False))
+    _, (zs, info) = jax.lax.scan(step, init, (targets, mask.astype(bool)))
     return zs, info
 
 
