@@ -789,11 +789,11 @@ class _RayGrid:
             v0, v1 = (b - a)[None, :, :2], (c - a)[None, :, :2]
             v2 = p - a[None, :, :2]
             den = v0[..., 0] * v1[..., 1] - v1[..., 0] * v0[..., 1]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore"):  # vertical faces: never hit
                 u = (v2[..., 0] * v1[..., 1] - v1[..., 0] * v2[..., 1]) / den
                 w = (v0[..., 0] * v2[..., 1] - v2[..., 0] * v0[..., 1]) / den
-            hit = (u >= 0) & (w >= 0) & (u + w <= 1) & (np.abs(den) > 1e-18)
-            z = a[None, :, 2] + u * (b - a)[None, :, 2] + w * (c - a)[None, :, 2]
+                hit = (u >= 0) & (w >= 0) & (u + w <= 1) & (np.abs(den) > 1e-18)
+                z = a[None, :, 2] + u * (b - a)[None, :, 2] + w * (c - a)[None, :, 2]
             for r_local, r in enumerate(rays):
                 zs = np.sort(z[r_local][hit[r_local]])
                 out[r] = zs if len(zs) % 2 == 0 else None
@@ -910,6 +910,10 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
     collision geoms, and ``body_mass, body_inertia, body_ipos, body_iquat,
     body_subtreemass, body_invweight0, dof_invweight0, dof_M0`` of the object.
 
+    For a ``mujoco.MjModel`` also the body's midphase tree ``bvh_aabb`` (and, when switching
+    objects, ``bvh_child, bvh_nodeid, bvh_depth``) and ``geom_sameframe`` (set to
+    ``mjSAMEFRAME_NONE``: MuJoCo C skips geom_pos/quat of geoms flagged as in the body frame).
+
     Sizes and positions scale with ``scale``, mass with ``scale**3``, inertia with
     ``scale**5``, exactly as a model rebuilt at that scale; ``body_invweight0`` and
     ``dof_invweight0`` (which MuJoCo derives at compile time and MJX uses to regularise
@@ -923,13 +927,17 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
       model: the compiled ``mujoco.MjModel`` or ``mjx.Model`` containing the object.
       geoms: what :func:`add_object` returned.
       scale: the new object scale (scalar; may be a traced jax value).
-      friction: ``[3]`` new friction of the collision geoms, or None to keep.
+      friction: ``[3]`` new friction of the collision geoms, or None to keep. In "hull" mode
+        only friction can change: ``scale`` must be the built scale.
       name: another object to put in the same slots ("primitives" mode; all objects except
         the banana share one layout; it gets DexMV's relocate mass), or None for the built
         object (with the mass it was built with).
     """
     if geoms.collision != "primitives" and name not in (None, geoms.name):
         raise ValueError("switching objects needs collision='primitives' (hull meshes are static)")
+    if geoms.collision != "primitives" and (_is_jax(scale) or not math.isclose(float(scale), geoms.scale)):
+        raise ValueError(f"in collision='hull' mode the meshes are compiled at the built scale "
+                         f"{geoms.scale}: pass that scale (a Python float); only friction can vary")
     if geoms.name not in _INFO:
         raise ValueError(f"object_param_fields needs an add_object result, got {geoms.name!r}")
     target = geoms.name if name is None else name
@@ -974,7 +982,13 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
         fields["geom_quat"] = put("geom_quat", geom_ids, quat)
         fields["geom_rbound"] = put("geom_rbound", geom_ids, rbound1 * scale)
         fields["geom_aabb"] = put("geom_aabb", geom_ids, aabb1 * scale)
-    # (hull meshes are compiled at the built scale: in "hull" mode only the dynamics change)
+        if isinstance(model, mujoco.MjModel) and xp is np:
+            # MuJoCo C's midphase tree of the body (in its inertial frame; not in MJX): a
+            # stale tree would cull contacts of a grown object
+            fields.update(_bvh_fields(model, body, target, geoms, scale, xp))
+            # geoms at the body origin are flagged "same frame" at compile time, and MuJoCo C
+            # then ignores geom_pos/quat: the generic transform is right for every slot
+            fields["geom_sameframe"] = put("geom_sameframe", geom_ids, np.zeros(len(geom_ids)))
     if friction is not None:
         fr = xp.broadcast_to(xp.asarray(friction), (len(geom_ids), 3))
         fields["geom_friction"] = put("geom_friction", geom_ids, fr)
@@ -1012,6 +1026,44 @@ def object_param_fields(model, geoms: ObjectGeoms, scale, friction=None, *,
 
 
 scale_object_model_fields = object_param_fields  # the same function under its other name
+
+
+@functools.lru_cache(maxsize=None)
+def _reference_bvh(name: str) -> dict:
+    """The midphase tree of ``name``'s body alone ("primitives", scale 1, relative ids)."""
+    spec = mujoco.MjSpec()
+    add_object(spec, name, scale=1.0, visual=False, pos=(0.0, 0.0, 0.0))
+    model = spec.compile()
+    body = model.body("object").id
+    start, num = model.body_bvhadr[body], model.body_bvhnum[body]
+    nodeid = model.bvh_nodeid[start:start + num].copy()
+    leaf = nodeid >= 0
+    nodeid[leaf] -= model.body_geomadr[body]
+    return {"aabb": model.bvh_aabb[start:start + num].copy(), "child": model.bvh_child[start:start + num].copy(),
+            "nodeid": nodeid, "depth": model.bvh_depth[start:start + num].copy()}
+
+
+def _bvh_fields(model, body: int, target: str, geoms: ObjectGeoms, scale, xp) -> dict:
+    """``bvh_*`` of the object's body for ``target`` at ``scale`` (the tree scales linearly)."""
+    ref = _reference_bvh(target)
+    start, num = int(model.body_bvhadr[body]), int(model.body_bvhnum[body])
+    if num != len(ref["aabb"]):
+        raise ValueError(f"the model's tree for {geoms.body_name!r} has {num} nodes, "
+                         f"{target!r} needs {len(ref['aabb'])}")
+    rows = np.arange(start, start + num)
+    out = {}
+    aabb = np.array(model.bvh_aabb)
+    aabb[rows] = ref["aabb"] * float(scale)
+    out["bvh_aabb"] = aabb
+    if target != geoms.name:
+        nodeid = np.array(model.bvh_nodeid)
+        nodeid[rows] = np.where(ref["nodeid"] >= 0, ref["nodeid"] + model.body_geomadr[body], -1)
+        child = np.array(model.bvh_child)
+        child[rows] = ref["child"]
+        depth = np.array(model.bvh_depth)
+        depth[rows] = ref["depth"]
+        out.update(bvh_nodeid=nodeid, bvh_child=child, bvh_depth=depth)
+    return out
 
 
 def apply_object_fields(model, fields: dict[str, Any]):
