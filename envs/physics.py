@@ -133,7 +133,7 @@ class PhysicsState:
 
 def float_dtype():
     """JAX's default float: float32, or float64 under ``jax_enable_x64`` (parity checks)."""
-    return jnp.zeros(()).dtype
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
 def initial_state(model: mujoco.MjModel) -> PhysicsState:
@@ -207,7 +207,7 @@ class NativeBackend:
             return self.model
         return [self.models[i % len(self.models)] for i in range(n)]
 
-    def _host_step(self, qpos, qvel, mocap_pos, mocap_quat, time, ctrl):
+    def _host_step(self, dtype, qpos, qvel, mocap_pos, mocap_quat, time, ctrl):
         # Callbacks may receive jax Arrays: copy to numpy before MuJoCo reads them.
         qpos, qvel, mocap_pos, mocap_quat, time, ctrl = (
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat, time, ctrl))
@@ -224,12 +224,12 @@ class NativeBackend:
             control_spec=self.control_spec,
         )
         t, q, v = self._unpack(state[:, -1])
-        dtype = np.dtype(float_dtype())
+        # (no JAX calls on the host side: they would deadlock against the running program)
         f32 = lambda x, *tail: np.asarray(x, dtype).reshape(batch_shape + tail)
         return (f32(q, m.nq), f32(v, m.nv), f32(mp, m.nmocap, 3), f32(mq, m.nmocap, 4), f32(t),
                 f32(sensordata[:, -1], m.nsensordata))
 
-    def _host_forward(self, qpos, qvel, mocap_pos, mocap_quat):
+    def _host_forward(self, dtype, qpos, qvel, mocap_pos, mocap_quat):
         qpos, qvel, mocap_pos, mocap_quat = (
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat))
         m = self.model
@@ -238,7 +238,7 @@ class NativeBackend:
         qvel_f = np.broadcast_to(qvel, batch_shape + (m.nv,)).reshape(-1, m.nv)
         mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(-1, m.nmocap, 3)
         mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(-1, m.nmocap, 4)
-        out = np.zeros((qpos_f.shape[0], m.nsensordata), np.dtype(float_dtype()))
+        out = np.zeros((qpos_f.shape[0], m.nsensordata), dtype)
         models = self._models_for(qpos_f.shape[0])
         data = self._datas()[0]
         for i in range(qpos_f.shape[0]):
@@ -256,7 +256,8 @@ class NativeBackend:
         """Recomputes ``sensordata`` for the current positions (no time advance)."""
         shape = jax.ShapeDtypeStruct(state.qpos.shape[:-1] + (self.model.nsensordata,), float_dtype())
         sensordata = jax.pure_callback(
-            functools.partial(_on_host_thread, self._host_forward), shape, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
+            functools.partial(_on_host_thread, self._host_forward, np.dtype(float_dtype())), shape,
+            state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
             vmap_method="broadcast_all",
         )
         return state.replace(sensordata=sensordata)
@@ -268,7 +269,8 @@ class NativeBackend:
         f32 = lambda *s: jax.ShapeDtypeStruct(b + s, float_dtype())
         shapes = (f32(m.nq), f32(m.nv), f32(m.nmocap, 3), f32(m.nmocap, 4), f32(), f32(m.nsensordata))
         qpos, qvel, mocap_pos, mocap_quat, time, sensordata = jax.pure_callback(
-            functools.partial(_on_host_thread, self._host_step), shapes, state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
+            functools.partial(_on_host_thread, self._host_step, np.dtype(float_dtype())), shapes,
+            state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
             state.time, ctrl.astype(float_dtype()), vmap_method="broadcast_all",
         )
         return state.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos, mocap_quat=mocap_quat,
