@@ -20,6 +20,11 @@ PARITY = ["physics.iterations=4", "physics.ls_iterations=6", "physics.cone=pyram
           "physics.noslip_iterations=0"]
 
 
+# Pitch the arm down (ARRx), forward (ARTz, +y) and sideways (ARTx, -x): the fingers reach the
+# object on the table after about 13 control steps.
+PUSH = jnp.zeros(30).at[3].set(0.5).at[2].set(0.6).at[0].set(0.6)
+
+
 def random_actions(key, n, batch=None):
     shape = (n, 30) if batch is None else (n, batch, 30)
     return jax.random.uniform(key, shape, minval=-1.0, maxval=1.0)
@@ -71,12 +76,13 @@ def test_native_episode_shapes_and_finite(name):
         return first_obs, obs, reward, done, state
 
     first_obs, obs, reward, done, last = episode(jax.random.PRNGKey(0))
-    assert env.observation_size == first_obs.shape[-1] == obs.shape[-1] == 39
-    assert env.action_size == 30 and env.horizon == 400
+    assert env.observation_size == first_obs.shape[-1] == obs.shape[-1]
+    assert env.observation_size == (39 if name.startswith("relocate-") else 43)  # DexMV's sizes
+    assert env.action_size == 30 and env.horizon == env.cfg.horizon
     assert np.isfinite(np.asarray(obs)).all() and np.isfinite(np.asarray(reward)).all()
     done = np.asarray(done)
     assert done[-1].all() and not done[:-1].any()  # fixed-horizon episodes, as DexMV
-    assert {"success", "reward/reach", "reward/lift"} <= set(last.metrics)
+    assert "success" in last.metrics and any(k.startswith("reward/") for k in last.metrics)
 
 
 def test_reset_distribution_follows_dexmv():
@@ -90,7 +96,8 @@ def test_reset_distribution_follows_dexmv():
         assert (target.min(0) >= np.array([-0.3, -0.15, 0.15]) - 1e-6).all()
         assert (target.max(0) <= np.array([0.1, 0.15, 0.25]) + 1e-6).all()
         np.testing.assert_allclose(qpos[:, :30], 0.0, atol=1e-7)  # the hand starts at qpos 0
-        np.testing.assert_allclose(qpos[:, 33:37], objects.object_info(obj).orientation, atol=1e-3)
+        rest = np.broadcast_to(objects.object_info(obj).orientation, qpos[:, 33:37].shape)
+        np.testing.assert_allclose(qpos[:, 33:37], rest, atol=1e-3)
 
 
 def test_reset_to_reproduces_a_recorded_state():
@@ -100,7 +107,10 @@ def test_reset_to_reproduces_a_recorded_state():
     s1 = jax.jit(env.step)(s0, jnp.full(30, 0.2))
     again = env.reset_to(key, s1.physics.qpos, s1.physics.qvel, s1.physics.mocap_pos)
     np.testing.assert_allclose(again.physics.qpos, s1.physics.qpos)
-    np.testing.assert_allclose(again.obs, s1.obs, atol=1e-5)
+    np.testing.assert_allclose(again.obs[:30], s1.obs[:30], atol=1e-6)
+    # After a step the positions in the obs are those MuJoCo computed before the last physics
+    # step's integration (as DexMV's obs after mj_step); reset_to recomputes them: a 2 ms lag.
+    np.testing.assert_allclose(again.obs[30:], s1.obs[30:], atol=5e-3)
     with pytest.raises(ValueError, match="nq"):
         env.reset_to(key, jnp.zeros(12))
 
@@ -188,10 +198,9 @@ def test_native_contact_sensor_sees_a_grasp_free_push():
     env = envs.make("relocate-tomato_soup_can")
     s = env.reset(jax.random.PRNGKey(0))
     step = jax.jit(env.step)
-    # ARTy (index 1) moves along +z; its lowest ctrl pushes the hand down onto the table.
-    action = jnp.zeros(30).at[1].set(-1.0)
+    action = PUSH
     seen = 0.0
-    for _ in range(150):
+    for _ in range(60):
         s = step(s, action)
         seen = max(seen, float(s.metrics["contact"]))
     assert seen == 1.0
@@ -274,8 +283,8 @@ def test_mjx_matches_native_in_contact(mjx_env, native_parity_env, mjx_scan):
     # Drive the hand down onto the object with the native backend until they touch.
     s = env.reset(jax.random.PRNGKey(2))
     step = jax.jit(env.step)
-    push = jnp.zeros(30).at[1].set(-1.0)
-    for _ in range(300):
+    push = PUSH
+    for _ in range(60):
         s = step(s, push)
         if float(s.metrics["contact"]) > 0:
             break
