@@ -70,9 +70,35 @@ def _relocate(cfg: Any) -> Any:
     return relocate.Relocate(cfg)
 
 
+def _pour_config() -> Any:
+    from envs import pour
+
+    return pour.default_config()
+
+
+def _pour(cfg: Any) -> Any:
+    from envs import pour
+
+    return pour.Pour(cfg)
+
+
+def _place_inside_config() -> Any:
+    from envs import place_inside
+
+    return place_inside.default_config()
+
+
+def _place_inside(cfg: Any) -> Any:
+    from envs import place_inside
+
+    return place_inside.PlaceInside(cfg)
+
+
 def _register_builtin() -> None:
     for obj in RELOCATE_OBJECTS:
         register(f"relocate-{obj}", lambda obj=obj: _relocate_config(obj), _relocate)
+    register("pour", _pour_config, _pour)
+    register("place_inside", _place_inside_config, _place_inside)
 
 
 _register_builtin()
