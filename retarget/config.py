@@ -36,6 +36,7 @@ class SolverConfig:
       ftol: converged when an accepted step decreased ``f`` by less than ``ftol * f`` (or the
         Gauss-Newton model predicts less). 1e-4 relative is tighter than the SLSQP baseline's
         ``ftol_abs`` 1e-6 on objectives of 1e-3..1e-2.
+      ftol_abs: absolute floor of that decrease (exact fits reach float32 noise, ~1e-12).
       step_tol: converged when the largest accepted joint step is below this (rad or m).
       grad_tol: converged when the largest projected gradient entry is below this.
     """
@@ -46,6 +47,7 @@ class SolverConfig:
     damping_up: float = 4.0
     damping_down: float = 0.3
     ftol: float = 1e-4
+    ftol_abs: float = 1e-10
     step_tol: float = 1e-5
     grad_tol: float = 1e-8
 

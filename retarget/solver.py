@@ -127,12 +127,14 @@ def lm_minimize(
         pgrad = jnp.max(jnp.where(active_set(z, g), 0.0, jnp.abs(g)))
         # converged: an accepted step barely helped, or the step / projected gradient vanished, or
         # the Gauss-Newton model (with damping not inflated by rejections) predicts no decrease
-        tiny = config.ftol * jnp.abs(s.f)
+        tiny = config.ftol * jnp.abs(s.f) + config.ftol_abs
         converged = (
             (accept & ((s.f - f_try) <= tiny))
             | (accept & (step < config.step_tol))
             | (pgrad < config.grad_tol)
             | ((predicted <= tiny) & (s.damping <= 10.0 * config.damping))
+            # a rejected step whose predicted gain is below the float resolution of f
+            | (~accept & (predicted <= 8.0 * jnp.finfo(s.f.dtype).eps * jnp.abs(s.f)))
         )
         damping = jnp.where(accept, s.damping * config.damping_down, s.damping * config.damping_up)
         damping = jnp.clip(damping, 1e-9, 1e9)
