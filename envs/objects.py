@@ -41,6 +41,14 @@ world is DexMV's ``YCB_ORIENTATION``. How the rotations were found:
 
 The full mesh is visual only (group 1, contype/conaffinity 0). Collision geoms are group 3.
 
+**MJX cost of the box budget.** MJX evaluates every candidate pair: with 12 object boxes the
+Adroit relocate scene has 852 contact slots (the gymnasium ball scene: 188), and a batched
+MJX step on this 2-core CPU ran 220 physics steps/s (ball: 929). Capping them with the
+model numerics ``max_contact_points`` (deepest contacts kept per condim group) and
+``max_geom_pairs`` (closest pairs per collision function) brought it to 1,695 steps/s at
+64/64 and 1,051 steps/s at 64/128 (batch 64, 10-step scan, iterations 4, ls 6; the scene
+builder decides whether to set them).
+
 **Mass and inertia.** Masses are DexMV's (scale 0.8: reference section 1.4), scaled by
 ``(scale/0.8)**3``. DexMV's objects weigh about twice their volume x 1000 kg/m^3 because
 both the visual mesh and the collision pieces counted. For the two objects DexMV's tables
@@ -436,7 +444,7 @@ def _principal_inertia(name: str, scale: float, mass: float):
 
 def _reduced_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
     """At most ``max_vertices`` hull vertices, added greedily by distance outside the hull."""
-    from scipy.spatial import ConvexHull
+    from scipy.spatial import ConvexHull, QhullError
 
     cand = points[ConvexHull(points).vertices]
     if len(cand) <= max_vertices:
@@ -445,7 +453,7 @@ def _reduced_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
     while len(sel) < max_vertices:
         try:
             eq = ConvexHull(cand[sel]).equations
-        except Exception:  # still flat: add the point farthest from the current set
+        except QhullError:  # still flat: add the point farthest from the current set
             d = np.linalg.norm(cand[:, None] - cand[sel][None], axis=-1).min(1)
         else:
             d = (cand @ eq[:, :3].T + eq[:, 3]).max(1)
@@ -1119,14 +1127,14 @@ def _show(name: str, out: str, *, scale: float, collision: str, width: int, heig
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m envs.objects",
-        description="Render an object's collision geometry over its mesh (three views).")
+        description="Render an object's collision geometry over its mesh (three views). "
+                    "Headless: set MUJOCO_GL=egl (or osmesa) before running.")
     parser.add_argument("--show", required=True, choices=ALL_OBJECTS, help="object name")
     parser.add_argument("--out", required=True, help="output PNG file")
     parser.add_argument("--scale", type=float, default=REFERENCE_SCALE)
     parser.add_argument("--collision", choices=COLLISION_MODES, default="primitives")
     parser.add_argument("--size", type=int, nargs=2, default=(400, 400), metavar=("W", "H"))
     args = parser.parse_args(argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         path = _show(args.show, args.out, scale=args.scale, collision=args.collision,
                      width=args.size[0], height=args.size[1])

@@ -396,7 +396,7 @@ def test_container_mug_is_static_dexmv_build_mug():
 
 def test_show_cli_renders_or_says_why(tmp_path):
     out = tmp_path / "clamp.png"
-    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    env = dict(os.environ)  # whatever GL the machine offers (unset: GLFW, needs a display)
     proc = subprocess.run([sys.executable, "-m", "envs.objects", "--show", "large_clamp",
                            "--out", str(out), "--size", "120", "90"],
                           capture_output=True, text=True, env=env, timeout=120,
