@@ -224,7 +224,7 @@ def _scan_fn(env):
 
         def body(state, a):
             state = env.step(state, a)
-            return state, (state.physics.qpos, state.obs, state.reward)
+            return state, (state.physics.qpos, state.obs, state.metrics["contact"])
 
         return jax.lax.scan(body, state, actions)[1]
 
@@ -250,10 +250,14 @@ def test_mjx_batched_step_reruns_without_deadlock(mjx_env):
 
 
 def _free_flight_inputs(env, key):
-    """The object floats 0.5 m up (no contact), the arm moves, fingers stay open and apart."""
+    """The object floats 0.5 m up (no contact), the arm moves, fingers stay open and apart.
+
+    Fingers are held part-way open: at their joint limits (action -1) the limit constraints
+    are active, and MJX and MuJoCo C resolve those differently by ~1e-4 rad.
+    """
     qpos = env._init.qpos.at[32].set(0.5)
     actions = random_actions(key, 20) * 0.5
-    actions = actions.at[:, 8:].set(-1.0)  # fingers at their open limits: no self-contact
+    actions = actions.at[:, 8:].set(-0.6)  # no self-contact, no finger at a limit
     actions = actions.at[:, 8].set(0.0).at[:, 12].set(0.0).at[:, 16].set(0.0).at[:, 21].set(0.0)
     return qpos, env._init.mocap_pos, actions
 
@@ -289,11 +293,17 @@ def test_mjx_matches_native_in_contact(mjx_env, native_parity_env, mjx_scan):
         if float(s.metrics["contact"]) > 0:
             break
     assert float(s.metrics["contact"]) > 0
-    actions = jnp.tile(push, (20, 1))
+    # Then hold the joints where they are (position actuators: force = gain*ctrl + bias1*q, so
+    # ctrl = -bias1/gain * q): fingers rest against the object while both engines integrate.
+    m = env.mj_model
+    hold_ctrl = -m.actuator_biasprm[:, 1] / m.actuator_gainprm[:, 0] * np.asarray(s.physics.qpos[:30])
+    actions = jnp.tile(env.ctrl_to_action(jnp.asarray(hold_ctrl, jnp.float32)), (20, 1))
     run_native = _scan_fn(env)
     state_q = s.physics.qpos
-    q_native, _, _ = run_native(state_q, s.physics.mocap_pos, actions)
-    q_mjx, _, _ = mjx_scan(state_q, s.physics.mocap_pos, actions)
+    q_native, _, contact_native = run_native(state_q, s.physics.mocap_pos, actions)
+    q_mjx, _, contact_mjx = mjx_scan(state_q, s.physics.mocap_pos, actions)
+    # The fingers touch the object in the first steps (then the hand sags off it under gravity).
+    assert np.asarray(contact_native)[:3].all() and np.asarray(contact_mjx)[:3].all()
     obj_native = np.asarray(q_native)[:, 30:33]
     obj_mjx = np.asarray(q_mjx)[:, 30:33]
     assert np.abs(obj_native - obj_mjx).max() <= 5e-3
