@@ -8,7 +8,7 @@ and 200::
 
     python -m benchmarks.fidelity_pour_place                      # 100 episodes per task
     python -m benchmarks.fidelity_pour_place --episodes 30 --tasks pour
-    python -m benchmarks.fidelity_pour_place --tasks place_inside hand_margin=0.03 mug_margin=0.03
+    python -m benchmarks.fidelity_pour_place hand_margin=0.03 mug_margin=0.03 --tasks place_inside
 
 Overrides apply to every task given (``physics.*`` to both; task fields only make sense with
 one task). A port of DexMV's original envs to MuJoCo 4.0.1 (reference section 4) reached a

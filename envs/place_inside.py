@@ -33,6 +33,12 @@ contact terms switch on later than on ``native``.
 mug's inner cylinder (radius 0.045 * mug_scale, height 0.08 * mug_scale, centred at the mug
 body), estimated from ``score_points`` points sampled uniformly inside the banana mesh once
 at build time and moved with the banana's pose; ``success`` is ``score >= success_threshold``.
+
+Fidelity (``python -m benchmarks.fidelity_pour_place``): DexMV's released place-inside policy
+reaches a mean final score of 0.22 +- 0.03 over 100 episodes here (native; success 0.30). A
+port of DexMV's env to MuJoCo 4.0.1 that kept the XML's margin = gap = 0.03 scored 0; the
+same values here (``hand_margin=0.03 mug_margin=0.03``) score 0.0 too: contacts push 3 cm
+before touch and the hand never lifts the banana.
 """
 
 from __future__ import annotations

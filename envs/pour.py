@@ -26,6 +26,10 @@ Defaults follow DexMV's training setup (reference section 1.6):
 and at 0 < z < tank_z / 2 (DexMV's ``check_success_particles``, its
 ``get_current_water_percentage``); ``success`` is ``score >= success_threshold``. The paper
 reports the mean score at the end of the episode ("% particles in container").
+
+Fidelity (``python -m benchmarks.fidelity_pour_place``): DexMV's released pour policy reaches
+a mean final score of 0.52 +- 0.02 over 100 episodes here (native backend), against 0.47 in a
+port of DexMV's original env to MuJoCo 4.0.1 (30 episodes).
 """
 
 from __future__ import annotations
@@ -80,7 +84,7 @@ class PourConfig:
     object_scale: float = 1.0
     object_mass: float | None = 1.007  # DexMV's pour mug (collision v2); None: objects' scale rule
     friction: tuple[float, float, float] = MUJOCO_DEFAULT_FRICTION
-    collision: str = "primitives"  # "primitives" | "hull": the mug's collision geometry
+    collision: str = "primitives"  # the mug's collision geometry: the hull has no cavity
     object_margin: float = 0.003  # DexMV's default for its YCB objects
     object_solref: tuple[float, float] = (0.02, 1.0)  # MuJoCo's default (DexMV passes none)
     object_condim: int = 4
@@ -210,8 +214,9 @@ def dexmv_hand_fixes(spec: mujoco.MjSpec) -> None:
     """Where the gymnasium hand differs from all three of DexMV's hand models (in place).
 
     - WRJ0 (wrist pitch): damping 0.05 and armature 0.001 in DexMV; the gymnasium model has
-      WRJ1's 0.5 and 0.005. With the gymnasium values DexMV's released pour policy loses the
-      mug while turning it (score 0.25 against 0.52 over 100 episodes).
+      WRJ1's 0.5 and 0.005. With the gymnasium values DexMV's released policies fail more
+      often (100 episodes): pour loses the mug while turning it (score 0.25 against 0.52),
+      place inside drops to 0.09 from 0.22.
     - DexMV comments the little-finger metacarpal box ``C_lfmetacarpal`` out.
     """
     wrist = spec.joint("WRJ0")
@@ -405,6 +410,9 @@ class Pour(AdroitTask):
 
 
 def _validate(cfg: PourConfig) -> None:
+    if cfg.collision != "primitives":
+        raise ValueError(f"pour needs collision='primitives', got {cfg.collision!r}: the "
+                         "'hull' mug is convex and has no cavity to hold the water")
     if cfg.num_particles < 1:
         raise ValueError(f"num_particles must be >= 1, got {cfg.num_particles}")
     if cfg.particle_radius <= 0 or cfg.particle_spacing <= 0:
