@@ -35,7 +35,7 @@ from retarget.baseline import SLSQPRetargeter
 from retarget.config import default_config
 from retarget.init import initial_q
 from retarget.pipeline import estimate_actions, retarget_batch
-from retarget.problem import build_problem, human_targets, robot_keypoint_vectors
+from retarget.problem import align_to_robot, build_problem, human_targets, robot_keypoint_vectors
 from retarget.robots import ADROIT, gymnasium_adroit_model
 from retarget.solver import solve_batch
 
@@ -130,6 +130,25 @@ def main(argv=None):
             ("real video 621, hand-only", "SLSQP per frame", n, n / t_rs, tsv_residual_mm(prob_h, z_rs, tg_real), None, ev_r),
         ]
         speed["real_seq"] = (n / t_r) / (n / t_rs)
+
+    # --- DexMV's real mustard example: 122 frames, wrist trajectory, MANO frames ----------------
+    mustard = SHARED / "data" / "dexmv_relocate_mustard_example" / "hand_pose"
+    if mustard.exists():
+        n = len(list(mustard.glob("joints_*.npy")))
+        kp_m = np.stack([np.load(mustard / f"joints_{i}.npy") for i in range(1, n + 1)])
+        jf_m = np.stack([np.load(mustard / f"results_global_{i}.npy") for i in range(1, n + 1)])
+        kp_m, jf_m = align_to_robot(problem, kp_m, jf_m)  # camera frame: no table calibration shipped
+        tg_m = jax.jit(lambda k: human_targets(problem, k))(jnp.asarray(kp_m)[None])
+        q0_m = jax.jit(lambda k, f: initial_q(problem, k, f, "heuristic"))(jnp.asarray(kp_m[:1]), jnp.asarray(jf_m[:1]))
+        z0_m = problem.space.from_q(q0_m)
+        m_m = jnp.ones((1, n))
+        z_m, info_m, t_m = time_gn(problem, tg_m, z0_m, m_m, cfg.solver, args.repeats)
+        z_ms, t_ms, ev_m = time_slsqp(model, problem, tg_m, z0_m, 1)
+        rows += [
+            ("DexMV mustard 122, wrist", "GN sequential (1 seq)", n, n / t_m, tsv_residual_mm(problem, z_m, tg_m), None, float(info_m.iterations.mean())),
+            ("DexMV mustard 122, wrist", "SLSQP per frame", n, n / t_ms, tsv_residual_mm(problem, z_ms, tg_m), None, ev_m),
+        ]
+        speed["mustard_seq"] = t_ms / t_m
 
     # --- end to end: 100 synthetic demos (retarget + actions) -----------------------------------
     fps = 25.0

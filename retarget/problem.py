@@ -210,3 +210,32 @@ def robot_keypoint_vectors(problem: RetargetProblem, q: jax.Array) -> jax.Array:
     origin = np.asarray(problem.origin_points)
     base = jnp.where(jnp.asarray(origin >= 0)[:, None], fk.points[np.maximum(origin, 0)], 0.0)
     return fk.points[task] - base
+
+
+def align_to_robot(problem: RetargetProblem, keypoints, joint_frames=None):
+    """Rigidly moves a sequence so its first frame's hand frame is the robot's reference one.
+
+    For data in an uncalibrated frame (e.g. a camera frame without its camera-to-table transform):
+    the whole sequence is rotated and translated together, so the wrist trajectory keeps its
+    shape and the first frame starts at the robot's reference palm pose (fixed arm, hand at 0).
+
+    Args:
+      problem: the problem (its reference pose).
+      keypoints: ``[T, 21, 3]`` keypoints.
+      joint_frames: optional ``[T, 16, 4, 4]`` global joint frames in the same frame.
+
+    Returns:
+      ``(keypoints [T, 21, 3], joint_frames [T, 16, 4, 4] or None)`` as numpy arrays.
+    """
+    kp = np.asarray(keypoints, np.float32)
+    R_h = np.asarray(hand_frame(jnp.asarray(kp[0, list(HUMAN_PALM_FRAME)])))
+    R = np.asarray(problem.ref_frame) @ R_h.T
+    w0 = kp[0, 0]
+    p0 = np.asarray(problem.ref_palm_pos)
+    kp_w = (kp - w0) @ R.T + p0
+    if joint_frames is None:
+        return kp_w, None
+    jf = np.asarray(joint_frames, np.float32).copy()
+    jf[..., :3, :3] = R @ jf[..., :3, :3]
+    jf[..., :3, 3] = (jf[..., :3, 3] - w0) @ R.T + p0
+    return kp_w, jf
