@@ -67,6 +67,7 @@ class PhysicsConfig:
     while stepping ~3-10x faster than the defaults (stack_and_assets.md section 6).
     ``cone``: native uses DexMV's elliptic cones; MJX pyramidal, because MJX does not
     support the hand's condim-1 self-contact pairs with elliptic cones.
+    ``noslip_iterations``: native uses DexMV's 20 (it holds grasps); MJX has no noslip.
     Set them explicitly (and ``noslip_iterations=0``) when comparing backends.
     """
 
@@ -77,7 +78,7 @@ class PhysicsConfig:
     cone: str | None = None  # "elliptic" | "pyramidal"
     iterations: int | None = None
     ls_iterations: int | None = None
-    noslip_iterations: int = 0
+    noslip_iterations: int | None = None  # native: DexMV's 20; MJX has no noslip solver
     nthread: int = 0  # native: worker threads, 0 = all CPU cores
 
 
@@ -97,7 +98,8 @@ def apply_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
         raise ValueError(f"unknown cone {cfg.cone!r}; valid: {list(_CONES)}")
     if cfg.backend == "mjx" and cfg.solver == "pgs":
         raise ValueError("the mjx backend supports solver 'newton' or 'cg', not 'pgs'")
-    if cfg.backend == "mjx" and cfg.noslip_iterations:
+    noslip = cfg.noslip_iterations if cfg.noslip_iterations is not None else (0 if cfg.backend == "mjx" else 20)
+    if cfg.backend == "mjx" and noslip:
         raise ValueError("the mjx backend has no noslip solver: set noslip_iterations=0")
     mjx_defaults = cfg.backend == "mjx"
     model.opt.timestep = cfg.timestep
@@ -107,7 +109,7 @@ def apply_options(model: mujoco.MjModel, cfg: PhysicsConfig) -> mujoco.MjModel:
     model.opt.ls_iterations = (
         cfg.ls_iterations if cfg.ls_iterations is not None else (6 if mjx_defaults else 50)
     )
-    model.opt.noslip_iterations = cfg.noslip_iterations
+    model.opt.noslip_iterations = noslip
     return model
 
 

@@ -39,6 +39,10 @@ FINGERTIP_SITES = ("S_thtip", "S_fftip", "S_mftip", "S_rftip", "S_lftip")
 DEXMV_PALM_BOX = ((0.052, 0.015, 0.06), (-0.008, 0.0, 0.038))
 DEXMV_FOREARM_CAPSULE = (0.06, 0.043)
 DEXMV_TABLE = dict(half_size=(0.6, 0.6, 0.025), friction=(1.0, 0.5, 0.01))
+# DexMV's adroit_relocate.xml gives WRJ0 the finger joints' damping and armature; the
+# gymnasium model gives it WRJ1's (0.5, 0.005). This one difference halves the success of
+# DexMV's released policies on several objects.
+DEXMV_WRJ0 = dict(damping=0.05, armature=0.001)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +91,9 @@ def apply_dexmv_hand_edits(spec: mujoco.MjSpec, *, variant: str = "relocate") ->
     # The gymnasium legs stand at +-0.4: move them under the larger top's corners.
     for g in table.geoms[1:]:
         g.pos = np.array([np.sign(g.pos[0]) * 0.55, np.sign(g.pos[1]) * 0.55, g.pos[2]])
+    wrj0 = spec.joint("WRJ0")
+    wrj0.damping = np.array([DEXMV_WRJ0["damping"], 0.0, 0.0])  # MuJoCo 4: (linear, 2 nonlinear terms)
+    wrj0.armature = DEXMV_WRJ0["armature"]
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
 
 
