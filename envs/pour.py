@@ -82,7 +82,9 @@ class PourConfig:
     """Pour task configuration (all DexMV values by default)."""
 
     object_scale: float = 1.0
-    object_mass: float | None = 1.007  # DexMV's pour mug (collision v2); None: objects' scale rule
+    # kg at object_scale 1.0 (DexMV's pour mug, collision v2), scaled by scale**3 like DexMV's
+    # density-based masses; None: the relocate mug's mass rule (0.81 kg at scale 1.0)
+    object_mass: float | None = 1.007
     friction: tuple[float, float, float] = MUJOCO_DEFAULT_FRICTION
     collision: str = "primitives"  # the mug's collision geometry: the hull has no cavity
     object_margin: float = 0.003  # DexMV's default for its YCB objects
@@ -220,9 +222,11 @@ def dexmv_hand_fixes(spec: mujoco.MjSpec) -> None:
     - DexMV comments the little-finger metacarpal box ``C_lfmetacarpal`` out.
     """
     wrist = spec.joint("WRJ0")
-    wrist.damping = np.array([0.05, 0.0, 0.0])
+    wrist.damping = np.array([0.05, 0.0, 0.0])  # MuJoCo 4: (linear, two nonlinear terms)
     wrist.armature = 0.001
-    spec.delete(spec.geom("C_lfmetacarpal"))
+    box = spec.geom("C_lfmetacarpal")
+    if box is not None:
+        spec.delete(box)
 
 
 def _pour_hand_geoms(spec: mujoco.MjSpec) -> None:
@@ -230,14 +234,6 @@ def _pour_hand_geoms(spec: mujoco.MjSpec) -> None:
     dexmv_hand_fixes(spec)
     spec.geom("C_forearm1").size = np.array([*POUR_FOREARM_CAPSULE, 0.0])
     spec.geom("C_wrist").size = np.array([*POUR_WRIST_CAPSULE, 0.0])
-
-
-def _set_body_mass(spec: mujoco.MjSpec, body_name: str, mass: float) -> None:
-    """Rescales an explicit inertial to ``mass`` (same shape: inertia scales with it)."""
-    body = spec.body(body_name)
-    ratio = float(mass) / float(body.mass)
-    body.mass = float(mass)
-    body.inertia = np.asarray(body.inertia) * ratio
 
 
 class Pour(AdroitTask):
@@ -282,12 +278,12 @@ class Pour(AdroitTask):
         scene.apply_dexmv_hand_edits(spec, variant="pour")
         _pour_hand_geoms(spec)
         mug0 = self._mug_pos0()
-        objects.add_object(spec, "mug", scale=cfg.object_scale, friction=cfg.friction,
-                           collision=cfg.collision, body_name="mug", pos=mug0,
-                           solref=cfg.object_solref, condim=cfg.object_condim,
-                           margin=cfg.object_margin)
-        if cfg.object_mass is not None:
-            _set_body_mass(spec, "mug", cfg.object_mass)
+        mass_at_08 = (None if cfg.object_mass is None
+                      else cfg.object_mass * objects.REFERENCE_SCALE**3)
+        self.mug_geoms = objects.add_object(
+            spec, "mug", scale=cfg.object_scale, friction=cfg.friction, collision=cfg.collision,
+            body_name="mug", pos=mug0, solref=cfg.object_solref, condim=cfg.object_condim,
+            margin=cfg.object_margin, mass_at_08=mass_at_08)
         # The pouring site rides on a mocap body: its position is simulator state, like
         # relocate's target (and the native backend needs at least one mocap body).
         marker = spec.worldbody.add_body()

@@ -563,11 +563,12 @@ def test_mjx_place_inside_steps_and_matches_native_at_reset(place_env):
 def test_released_policy_moves_the_task_score(shared_dir, task, floor):
     """DexMV's released policies transfer to our envs (mean final score of 16 episodes).
 
-    Measured (native, these 16 episodes): pour 0.57, place inside 0.26 (100-episode means
-    0.52 and 0.22). The floors lie well below those and well above what the known transfer
-    failures give on the same episodes: pour 0.23 with the gymnasium model's wrist (WRJ0)
-    damping, place inside 0.00 with it and 0.0 with DexMV's margin = gap = 0.03 read
-    literally under MuJoCo 4. Deterministic (fixed key, mean actions, MuJoCo C).
+    Measured (native, these 16 episodes, noslip 0 / 20): pour 0.57 / 0.58, place inside
+    0.26 / 0.23 (100-episode means 0.52-0.52 and 0.22-0.24). The floors lie well below those
+    and well above what the known transfer failures give on the same episodes: pour 0.23 /
+    0.24 and place inside 0.00 / 0.05 with the gymnasium model's wrist (WRJ0) damping, place
+    inside 0.0 with DexMV's margin = gap = 0.03 read literally under MuJoCo 4.
+    Deterministic (fixed key, mean actions, MuJoCo C).
     """
     from dexmv_jax import pretrained
     from dexmv_jax.evaluation import make_evaluate
