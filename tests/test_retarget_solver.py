@@ -184,3 +184,34 @@ def test_bad_input_raises(model):
         build_problem(model, dataclasses.replace(default_config(), objective="nope"), use_wrist=False)
     with pytest.raises(ValueError, match="fixed_arm_qpos"):
         build_problem(model, dataclasses.replace(default_config(), fixed_arm_qpos=(0.0,)), use_wrist=False)
+
+
+@pytest.mark.parametrize("objective", ["fingertip", "position"])
+def test_other_objectives_round_trip(model, objective):
+    # 5 fingertip vectors leave much of the hand free: a tiny temporal weight keeps that null
+    # space from drifting into the limits (with alpha = 0 one sequence in 8 sticks at a limit)
+    alpha = 1e-4 if objective == "fingertip" else 0.0
+    cfg = dataclasses.replace(default_config(), alpha=alpha, objective=objective)
+    problem = build_problem(model, cfg, use_wrist=False)
+    assert problem.objective.num_vectors == (5 if objective == "fingertip" else 6)
+    assert float(problem.scaling) == pytest.approx(cfg.scaling if objective == "fingertip" else 1.0)
+    z = synthetic.random_smooth_z(problem, jax.random.PRNGKey(8), B, T)
+    targets = synthetic.robot_targets(problem, z)
+    zs, info = solve_batch(problem, targets, _perturbed_start(problem, z, jax.random.PRNGKey(9)), jnp.ones((B, T)), cfg.solver)
+    assert float(info.tsv_max.max()) < (2e-3 if alpha else 1e-3)
+    assert float(info.tsv_error.mean()) < 2e-4
+    _check_inside(problem, zs)
+
+
+def test_config_overrides_use_the_project_syntax():
+    from dexmv_jax.config import ConfigError, apply_overrides
+
+    cfg = apply_overrides(default_config(), ["alpha=0", "solver.max_iters=20", "objective=position", "actions.force_terms=dexmv"])
+    assert (cfg.alpha, cfg.solver.max_iters, cfg.objective, cfg.actions.force_terms) == (0.0, 20, "position", "dexmv")
+    hash(cfg)  # static argument of the jitted solver
+    with pytest.raises(ConfigError, match="valid keys"):
+        apply_overrides(default_config(), ["solver.nope=1"])
+    with pytest.raises(ConfigError, match="not one of"):
+        apply_overrides(default_config(), ["objective=tips"])
+    with pytest.raises(ValueError, match=">= 0"):
+        apply_overrides(default_config(), ["alpha=-1"])
