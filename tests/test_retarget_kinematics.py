@@ -134,3 +134,13 @@ def test_hand_frame_is_a_rotation():
     # y runs from the wrist to the middle MCP
     y = np.asarray(pts[:, 2] - pts[:, 0])
     np.testing.assert_allclose(np.asarray(R[:, :, 1]), y / np.linalg.norm(y, axis=1, keepdims=True), atol=1e-5)
+
+
+def test_arm_slides_follow_dexmv_joint2world(model, tree, fk_and_jac):
+    """ARTx moves along -x, ARTy along +z, ARTz along +y of the world; the arm root is (0,-0.7,0.2)."""
+    fk, jac, _ = fk_and_jac(tree, jnp.zeros((1, 30)))
+    np.testing.assert_allclose(np.asarray(fk.xaxis[0, :3]), [[-1, 0, 0], [0, 0, 1], [0, 1, 0]], atol=2e-3)
+    np.testing.assert_allclose(np.asarray(fk.xpos[0, tree.body_index("forearm")]), [0.0, -0.7, 0.2], atol=1e-6)
+    # S_grasp at q = 0 sits where DexMV's port measured it
+    grasp = tree.point_names.index("site:S_grasp")
+    np.testing.assert_allclose(np.asarray(fk.points[0, grasp]), [-0.0069, -0.2, 0.1504], atol=2e-3)
