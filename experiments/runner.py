@@ -75,6 +75,7 @@ def run(cfg: common.ExperimentConfig) -> dict:
     logger.close()
     common.plot_learning_curve(directory, f"{cfg.env_name} {common.ROW_LABELS.get(cfg.algo, cfg.algo)}")
     summary = evaluate_state(cfg, env, state, directory)
+    save_policies(cfg, state, directory)
     summary["train_seconds_this_call"] = train_seconds
     common.write_json(directory / "eval.json", summary)
     table = common.results_table(
@@ -88,14 +89,23 @@ def run(cfg: common.ExperimentConfig) -> dict:
     return summary
 
 
-def policy_fn(policy_params: dict):
-    from algos import networks
+def save_policies(cfg: common.ExperimentConfig, state, directory: Path) -> None:
+    """``policy.npz`` (first seed) and ``policy_seed<k>.npz`` in DexMV's format, for evaluate."""
+    from dexmv_jax import pretrained
 
-    def act(obs):
-        mean, _ = networks.policy_apply(policy_params, obs)
-        return mean
+    text = config_lib.to_json(cfg)
+    for i, seed in enumerate(cfg.run.seeds):
+        params = jax.tree.map(lambda x: x[i], state.policy)
+        pretrained.save_policy(directory / f"policy_seed{seed}.npz", params, env=cfg.env_name, config_json=text)
+        if i == 0:
+            pretrained.save_policy(directory / "policy.npz", params, env=cfg.env_name, config_json=text)
 
-    return act
+
+def policy_fn(params: dict):
+    """Mean action of a policy in DexMV's layout (``dexmv_jax.pretrained``)."""
+    from dexmv_jax import pretrained
+
+    return lambda obs: pretrained.mean_action(params, obs)
 
 
 def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) -> dict:
@@ -105,8 +115,10 @@ def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) ->
     per_seed = []
     metric_means: dict[str, list[float]] = {}
     n_seeds = len(cfg.run.seeds)
+    from dexmv_jax import pretrained
+
     for i in range(n_seeds):
-        params = jax.tree.map(lambda x: x[i], state.policy)
+        params = pretrained.from_mlp(jax.tree.map(lambda x: x[i], state.policy))
         ev = make_evaluate(env, policy_fn(params), cfg.run.eval_episodes)
         out = ev(jax.random.PRNGKey(10_000 + cfg.run.seeds[i]))
         per_seed.append(float(np.mean(np.asarray(out["success"]))))
@@ -122,8 +134,9 @@ def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) ->
     }
     if cfg.run.video and cfg.run.video_episodes > 0:
         try:
-            summary["video"] = str(write_eval_video(env, jax.tree.map(lambda x: x[0], state.policy),
-                                                    directory / "eval.mp4", cfg.run.video_episodes))
+            params = pretrained.from_mlp(jax.tree.map(lambda x: x[0], state.policy))
+            summary["video"] = str(write_eval_video(env, params, directory / "eval.mp4",
+                                                    cfg.run.video_episodes))
         except Exception as e:  # rendering needs an OpenGL context; training results stand
             summary["video_error"] = f"{type(e).__name__}: {e}"
             print(f"video skipped: {summary['video_error']}")
@@ -131,6 +144,7 @@ def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) ->
 
 
 def write_eval_video(env, policy_params: dict, path: Path, episodes: int) -> Path:
+    """An mp4 of ``episodes`` deterministic episodes (policy in DexMV's layout)."""
     from envs import render as render_lib
 
     render_lib.ensure_gl_backend()
