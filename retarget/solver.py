@@ -2,11 +2,13 @@
 
 The generic part is :func:`lm_minimize`: a projected Levenberg-Marquardt for
 ``min_z f(z)`` subject to ``lower <= z <= upper``, for objectives that return their value,
-gradient and Gauss-Newton matrix. Bounds are handled by projection plus an active set (a variable
-at a bound whose gradient points outwards is frozen for the step), so iterates never leave the
-box. Steps are accepted only if they decrease ``f``; the damping adapts (x ``damping_down`` on
+gradient and Gauss-Newton matrix. Bounds are handled by an active set and projection: a variable
+at a bound whose gradient points outwards is frozen for the step, and variables that the step would
+carry past a bound stop at it while the others are re-solved for that displacement (two Cholesky
+solves per iteration; plain clipping stalls the solve near limits). Iterates never leave the box.
+Steps are accepted only if they decrease ``f``; the damping adapts (x ``damping_down`` on
 acceptance, x ``damping_up`` on rejection). The iteration budget is fixed; the loop stops early
-once converged.
+once converged (under ``vmap`` the batch runs until its slowest member converges, masked).
 
 The retargeting objective of one frame (:func:`frame_objective`) is::
 
