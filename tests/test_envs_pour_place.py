@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 import envs
 from dexmv_jax.config import ConfigError
-from envs import objects, place_inside, pour
+from envs import objects, pour
 
 MUG_SIZE = np.array(objects.object_info("mug").size)
 BANANA_SIZE = np.array(objects.object_info("banana").size)
