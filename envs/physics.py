@@ -214,11 +214,12 @@ class NativeBackend:
         qpos, qvel, mocap_pos, mocap_quat, time, ctrl = (
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat, time, ctrl))
         batch_shape = np.broadcast_shapes(qpos.shape[:-1], ctrl.shape[:-1])
-        flat = lambda x, *tail: np.broadcast_to(x, batch_shape + x.shape[len(x.shape) - len(tail):]).reshape(-1, *tail)
+        n = int(np.prod(batch_shape, dtype=int))
+        # explicit batch size: reshape(-1, 0, 3) is ambiguous for models without mocap bodies
+        flat = lambda x, *tail: np.broadcast_to(x, batch_shape + x.shape[len(x.shape) - len(tail):]).reshape(n, *tail)
         m = self.model
         mp, mq = flat(mocap_pos, m.nmocap, 3), flat(mocap_quat, m.nmocap, 4)
         state0 = np.concatenate([flat(time[..., None], 1), flat(qpos, m.nq), flat(qvel, m.nv)], 1)
-        n = state0.shape[0]
         user = np.concatenate([flat(ctrl, m.nu), mp.reshape(n, -1), mq.reshape(n, -1)], 1)
         control = np.repeat(user.astype(np.float64)[:, None, :], self.substeps, axis=1)
         state, sensordata = self._runner().rollout(
@@ -236,10 +237,11 @@ class NativeBackend:
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat))
         m = self.model
         batch_shape = qpos.shape[:-1]
-        qpos_f = qpos.reshape(-1, m.nq)
-        qvel_f = np.broadcast_to(qvel, batch_shape + (m.nv,)).reshape(-1, m.nv)
-        mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(-1, m.nmocap, 3)
-        mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(-1, m.nmocap, 4)
+        n = int(np.prod(batch_shape, dtype=int))
+        qpos_f = qpos.reshape(n, m.nq)
+        qvel_f = np.broadcast_to(qvel, batch_shape + (m.nv,)).reshape(n, m.nv)
+        mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(n, m.nmocap, 3)
+        mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(n, m.nmocap, 4)
         out = np.zeros((qpos_f.shape[0], m.nsensordata), dtype)
         models = self._models_for(qpos_f.shape[0])
         data = self._datas()[0]
