@@ -21,7 +21,6 @@ wrist trajectory, all 30 joints solved) and on the real 621-frame video track in
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pickle
 import time
 from pathlib import Path
