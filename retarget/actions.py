@@ -134,6 +134,9 @@ def inverse_dynamics_model(mj_model: mujoco.MjModel) -> mjx.Model:
     off = mujoco.mjtDisableBit
     # sensors off too: touch sensors need contacts, and actions need no sensor data
     m.opt.disableflags |= int(off.mjDSBL_CONTACT) | int(off.mjDSBL_CONSTRAINT) | int(off.mjDSBL_SENSOR)
+    # sensors are off here, but MJX refuses to load some kinds at all (e.g. contact sensors
+    # matching bodies, as the relocate env's touch sensing uses): make them all clocks
+    m.sensor_type[:] = int(mujoco.mjtSensor.mjSENS_CLOCK)
     return mjx.put_model(m)
 
 
