@@ -144,3 +144,28 @@ def test_actuator_map_rejects_what_it_cannot_invert():
     xml2 = xml.replace('<motor joint="j"/>', '<general joint="j" dyntype="filter" ctrlrange="-1 1" ctrllimited="true"/>')
     with pytest.raises(ValueError, match="activation dynamics"):
         act.actuator_map(mujoco.MjModel.from_xml_string(xml2))
+
+
+def test_env_model_is_supported():
+    """The project's relocate env model (object free joint, contact sensors) works unchanged."""
+    import envs
+
+    from retarget.config import default_config
+    from retarget.kinematics import forward_kinematics
+    from retarget.problem import build_problem
+
+    env_model = envs.make("relocate-mug").mj_model
+    problem = build_problem(env_model, default_config(), use_wrist=True)
+    assert len(problem.space.followers) == 4 and len(problem.space.free) == 26
+    amap = act.actuator_map(env_model)
+    assert amap.qpos_index == tuple(range(30)) and amap.dof_index == tuple(range(30))
+    sensors = env_model.sensor_type.copy()
+    act.inverse_dynamics_model(env_model)  # MJX loads it (sensors are neutralised in a copy)
+    np.testing.assert_array_equal(env_model.sensor_type, sensors)  # the caller's model is untouched
+    q = np.random.default_rng(0).uniform(env_model.jnt_range[:30, 0], env_model.jnt_range[:30, 1])
+    fk = forward_kinematics(problem.tree, jnp.asarray(q, jnp.float32))
+    d = mujoco.MjData(env_model)
+    d.qpos[:30] = q
+    mujoco.mj_kinematics(env_model, d)
+    palm = mujoco.mj_name2id(env_model, mujoco.mjtObj.mjOBJ_BODY, "palm")
+    np.testing.assert_allclose(np.asarray(fk.xpos[problem.palm_body]), d.xpos[palm], atol=2e-6)
