@@ -54,8 +54,8 @@ def env_rollout_fn(env, batch: int, steps: int):
     return run
 
 
-def bare_rollout(model, batch: int, steps: int, substeps: int, nthread: int) -> float:
-    """Physics steps/s of ``mujoco.rollout`` alone (same model, batch and threads)."""
+def bare_rollout(model, batch: int, steps: int, substeps: int, nthread: int, repeats: int = 1) -> float:
+    """Physics steps/s of ``mujoco.rollout`` alone (same model, batch and threads; best of repeats)."""
     import mujoco
     from mujoco import rollout
 
@@ -72,9 +72,11 @@ def bare_rollout(model, batch: int, steps: int, substeps: int, nthread: int) -> 
     datas = [mujoco.MjData(model) for _ in range(nthread)]
     with rollout.Rollout(nthread=nthread) as r:
         r.rollout(model, datas, state0, control[:, :substeps])  # warm up the pool
-        t0 = time.perf_counter()
-        r.rollout(model, datas, state0, control)
-        dt = time.perf_counter() - t0
+        dt = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            r.rollout(model, datas, state0, control)
+            dt = min(dt, time.perf_counter() - t0)
     return batch * steps * substeps / dt
 
 
@@ -88,29 +90,36 @@ def main() -> None:
     p.add_argument("--mjx-batches", type=int, nargs="+", default=[1, 64, 512])
     p.add_argument("--mjx-steps", type=int, default=10)
     p.add_argument("--no-mjx", action="store_true")
+    p.add_argument("--repeats", type=int, default=3, help="interleaved repeats (best of each)")
+    p.add_argument("overrides", nargs="*", help="env config overrides, e.g. physics.noslip_iterations=0")
     p.add_argument("--gpu", action="store_true", help="MJX only, batches 1024..8192")
     args = p.parse_args()
     nthread = os.cpu_count() or 1
     rows = []
     print(f"devices: {jax.devices()}  cpu cores: {nthread}")
     if not args.gpu:
-        env = envs.make(args.env, backend="native")
+        env = envs.make(args.env, backend="native", overrides=args.overrides)
         substeps = env.cfg.physics.substeps
         for batch in args.batches:
             run = env_rollout_fn(env, batch, args.steps)
-            _, compile_s, dt = _timed(run, jax.random.PRNGKey(0))
-            ours = batch * args.steps / dt
-            bare = bare_rollout(env.mj_model, batch, args.steps, substeps, nthread) / substeps
+            _, compile_s, _ = _timed(run, jax.random.PRNGKey(0), repeats=0)
+            # Interleave the two measurements so load changes on a shared machine hit both.
+            ours_dt, bare = float("inf"), 0.0
+            for _ in range(args.repeats):
+                _, _, dt = _timed(run, jax.random.PRNGKey(0), repeats=1)
+                ours_dt = min(ours_dt, dt)
+                bare = max(bare, bare_rollout(env.mj_model, batch, args.steps, substeps, nthread) / substeps)
+            ours = batch * args.steps / ours_dt
             rows.append(("native", batch, ours, bare, ours / bare, compile_s))
     mjx_batches = [1024, 2048, 4096, 8192] if args.gpu else ([] if args.no_mjx else args.mjx_batches)
     if mjx_batches:
-        env = envs.make(args.env, backend="mjx")
+        env = envs.make(args.env, backend="mjx", overrides=args.overrides)
         for batch in mjx_batches:
             run = env_rollout_fn(env, batch, args.mjx_steps)
             _, compile_s, dt = _timed(run, jax.random.PRNGKey(0), repeats=1)
             rows.append(("mjx", batch, batch * args.mjx_steps / dt, float("nan"), float("nan"), compile_s))
-    print(f"\n{args.env}: env steps/s (1 env step = 5 physics steps of 0.002 s)")
-    print(f"| backend | batch | env steps/s | bare rollout env steps/s | ours / bare | compile s |")
+    print(f"\n{args.env} {' '.join(args.overrides)}: env steps/s (1 env step = 5 physics steps of 0.002 s)")
+    print(f"| backend | batch | env steps/s | bare rollout env steps/s | ours / bare | first call s (compile + 1 run) |")
     print(f"|---|---|---|---|---|---|")
     for b, n, ours, bare, ratio, c in rows:
         bare_s = "-" if np.isnan(bare) else f"{bare:,.0f}"

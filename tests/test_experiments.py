@@ -1,0 +1,79 @@
+"""Experiment entry points: config resolution for every object x algorithm, one smoke run per
+algorithm (demos translated once from synthetic human demos and shared), resume, evaluate."""
+
+import json
+
+import numpy as np
+import pytest
+
+import algos
+from dexmv_jax.config import ConfigError
+from envs import RELOCATE_OBJECTS
+from experiments import common
+
+
+@pytest.mark.parametrize("obj", RELOCATE_OBJECTS)
+@pytest.mark.parametrize("algo", algos.ALGOS)
+def test_config_resolves_for_every_object_and_algorithm(obj, algo):
+    for preset in common.PRESETS:
+        cfg = common.make_config("relocate", obj, algo, preset)
+        assert cfg.train.algo == algo and cfg.env.obj == obj
+        assert cfg.env.object_scale == 0.8  # the same hyperparameters for every object
+    paper = common.make_config("relocate", obj, algo, "paper")
+    if algo != "bc":
+        assert paper.train.num_traj == 200 and paper.env.horizon == 400
+    if algo == "dapg":
+        assert (paper.train.dapg.lambda0, paper.train.dapg.lambda1) == (0.1, 0.99)
+    if algo == "soil":
+        assert (paper.train.soil.lambda0, paper.train.soil.lambda1) == (0.01, 0.99)
+
+
+def test_overrides_and_bad_keys():
+    cfg = common.make_config("relocate", "mug", "dapg", "cpu",
+                             ["train.num_iters=7", "env.object_scale=0.9", "run.seeds=(0,1,2)"])
+    assert cfg.train.num_iters == 7 and cfg.env.object_scale == 0.9 and cfg.run.seeds == (0, 1, 2)
+    with pytest.raises(ConfigError, match="num_iters"):
+        common.make_config("relocate", "mug", "dapg", "cpu", ["train.num_iter=7"])
+    with pytest.raises(ConfigError, match="preset"):
+        common.make_config("relocate", "mug", "dapg", "fast")
+
+
+@pytest.fixture(scope="module")
+def demo_file(tmp_path_factory):
+    """Synthetic human demos translated once for every smoke run (the default demo route)."""
+    from experiments import translate
+
+    path = tmp_path_factory.mktemp("demos") / "mug_demos.npz"
+    dataset, summary = translate.translate("relocate", "mug", "synthetic", num=4, seed=0)
+    translate.save_dataset(path, dataset)
+    assert summary["num_demos"] == 4
+    assert np.isfinite(dataset["observations"]).all() and np.abs(dataset["actions"]).max() <= 1.0
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("algo", algos.ALGOS)
+def test_smoke_run_per_algorithm(algo, demo_file, tmp_path, capsys):
+    from experiments import evaluate, relocate
+
+    args = ["--obj", "mug", "--algo", algo, "--preset", "smoke", "--out", str(tmp_path),
+            "--demos", str(demo_file), "run.video=false"]
+    summary = relocate.main(args)
+    out = capsys.readouterr().out
+    run = tmp_path / f"relocate-mug-{algo}-smoke"
+    assert "iter" in out and "eval" in out  # progress while it runs
+    for name in ("config.json", "metrics_train.csv", "metrics_eval.csv", "checkpoint.npz",
+                 "eval.json", "results.md", "learning_curve.png", "policy.npz"):
+        assert (run / name).exists(), name
+    ev = json.loads((run / "eval.json").read_text())
+    assert 0.0 <= ev["success_mean"] <= 1.0 and ev["iterations"] == 2
+    assert summary["success_mean"] == ev["success_mean"]
+    # Rerunning the same command resumes: nothing left to train, the same policy evaluates.
+    again = relocate.main(args)
+    assert again["iterations"] == 2
+    assert again["success_per_seed"] == ev["success_per_seed"]
+    # The saved policy re-evaluates; the last line is what scripts read.
+    capsys.readouterr()
+    evaluate.main([str(run), "--episodes", "2"])
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("success=")
