@@ -38,6 +38,10 @@ class AdroitTask:
         kwargs = {}
         if cfg.physics.backend == "mjx":
             scene.mjx_compatible(spec)
+            for name in ("max_contact_points", "max_geom_pairs"):
+                value = getattr(cfg.physics, f"mjx_{name}")
+                if value is not None:
+                    spec.add_numeric(name=name, data=[float(value)])
         model = spec.compile()
         physics_lib.apply_options(model, cfg.physics)
         if cfg.physics.backend == "mjx":

@@ -80,6 +80,11 @@ class PhysicsConfig:
     ls_iterations: int | None = None
     noslip_iterations: int | None = None  # native: DexMV's 20; MJX has no noslip solver
     nthread: int = 0  # native: worker threads, 0 = all CPU cores
+    # MJX only: caps on the contacts it allocates (MJX numerics ``max_contact_points`` and
+    # ``max_geom_pairs``). The 12-box objects give the relocate scene 852 contact slots; a
+    # 64/64 cap stepped ~7x faster on a 2-core CPU (batch 64). None = no cap (exact).
+    mjx_max_contact_points: int | None = None
+    mjx_max_geom_pairs: int | None = None
 
 
 _SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG,
