@@ -38,12 +38,53 @@ DATASET_VERSION = 1
 
 
 @dataclasses.dataclass(frozen=True)
+class GraspConfig:
+    """Object-aware steps of the translation (see :func:`translate`).
+
+    Attributes:
+      stabilize: while the object is held, replace the hand keypoints by their mean in the
+        object frame (mapped by each frame's object pose): a held object moves rigidly with the
+        hand, so this averages the hand-pose noise over the hold.
+      hold_threshold: object displacement from its start (m) that marks it as held.
+      ramp_frames: video frames before the hold over which the object-aware terms fade in.
+      snap: move the robot fingertips in contact onto the object surface (hand joints only,
+        Gauss-Newton on the object's collision primitives at the middle held frame).
+      contact_reach: a finger is in contact when its human fingertip is within this of the
+        surface (m); the thumb and at least ``min_contacts`` fingers always are.
+      min_contacts: fewest fingers in contact, thumb included.
+      tip_offset: target signed distance of a fingertip in contact to the surface (m).
+      clear_offset: smallest signed distance of the other fingertips (m).
+      snap_iters: Gauss-Newton iterations of the snap.
+      slide_weight: regularisation of the hand translation in the snap (per m^2, against the
+        squared fingertip distances; the hand joints get 1e-4 per rad^2).
+      grip_force: normal force (N) each fingertip in contact presses onto the object with;
+        its joint torques ``J^T f`` are added to the actions (the contact term DexMV drops).
+      carry_weight: add the held object's weight to the arm and wrist torques.
+    """
+
+    stabilize: bool = True
+    hold_threshold: float = 0.015
+    ramp_frames: int = 6
+    snap: bool = True
+    contact_reach: float = 0.03
+    min_contacts: int = 3
+    tip_offset: float = 0.003
+    clear_offset: float = 0.005
+    snap_iters: int = 20
+    slide_weight: float = 0.1
+    grip_force: float = 4.0
+    carry_weight: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
 class TranslateConfig:
-    """Translation settings (retargeting, actions and the horizon rule)."""
+    """Translation settings (retargeting, actions, object-aware steps and the horizon rule)."""
 
     retarget: Any = None  # retarget.config.RetargetConfig (filled by default_config)
     horizon_rule: str = "tail"  # "tail": keep the last horizon steps; "head": the first
     skip_first: int = 10  # DexMV: the first frames of real captures are badly estimated
+    smooth: bool = True  # low-pass filter hand and object (clean.smooth defaults) before retargeting
+    grasp: GraspConfig = GraspConfig()
 
 
 def default_config(objective: str = "vector") -> TranslateConfig:
@@ -68,7 +109,6 @@ def human_demos(task: str, obj: str, source: str, num: int, noise: str, seed: in
     demo = human.load_dexmv_dir(path)
     if demo.object_name != obj:
         raise ValueError(f"{path} holds a {demo.object_name!r} demo, not {obj!r}")
-    demo = human.smooth(human.fill_missing(demo))
     return human.stack([demo])
 
 
@@ -83,6 +123,231 @@ def _interp_object(object_pose: np.ndarray, fps: float, t: np.ndarray) -> np.nda
     rot = Slerp(times, Rotation.from_matrix(object_pose[:, :3, :3]))(t)
     quat = rot.as_quat()[:, [3, 0, 1, 2]]
     return np.concatenate([pos, quat], -1)
+
+
+# ----------------------------------------------------------------------------- object-aware steps
+
+
+def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ramp: int) -> np.ndarray:
+    """``[N, T]`` in [0, 1]: 1 while the object is held, ramping up over ``ramp`` frames before.
+
+    The object counts as held from the first frame where it has moved more than ``threshold``
+    from its start (mean of the first 3 valid frames) to the end of the demo; relocate never
+    lets go.
+    """
+    N, T = mask.shape
+    w = np.zeros((N, T), np.float32)
+    for i in range(N):
+        valid = np.flatnonzero(mask[i] > 0)
+        p = object_pose[i, :, :3, 3]
+        p0 = p[valid[:3]].mean(0)
+        moved = valid[np.linalg.norm(p[valid] - p0, axis=-1) > threshold]
+        if moved.size == 0:
+            continue
+        on = int(moved[0])
+        w[i, on:] = 1.0
+        for k in range(1, ramp + 1):
+            if on - k >= 0:
+                w[i, on - k] = 1.0 - k / (ramp + 1)
+        w[i] *= mask[i] > 0
+    return w
+
+
+def stabilize_grasp(kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Keypoints ``[N, T, 21, 3]`` with the held frames' hand rigid in the object frame.
+
+    The hand's object-frame keypoints are averaged over the fully held frames and mapped back
+    with each frame's object pose; ramp frames blend the measured and the rigid hand.
+    """
+    out = kp.copy()
+    for i in range(kp.shape[0]):
+        full = held[i] >= 1.0
+        if not full.any():
+            continue
+        R, p = object_pose[i, :, :3, :3], object_pose[i, :, :3, 3]
+        local = np.einsum("tji,tkj->tki", R, kp[i] - p[:, None])  # R^T (x - p)
+        mean = local[full].mean(0)
+        rigid = np.einsum("tij,kj->tki", R, mean) + p[:, None]
+        w = held[i][:, None, None]
+        out[i] = np.where(w > 0, (1.0 - w) * kp[i] + w * rigid, kp[i])
+    return out
+
+
+def _collision_primitives(env, obj: str):
+    """The object's surface model of the object-aware steps: the env's collision primitives.
+
+    They are the collision geometry of the default ``collision="primitives"`` envs; with
+    ``collision="hull"`` they are a close fit of the same mesh (``envs.objects``).
+    """
+    from envs import objects
+
+    return objects.collision_primitives(obj, scale=env.unwrapped.cfg.object_scale)
+
+
+def _sdf_and_normal(points: np.ndarray, prims, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance ``[K]`` and outward unit normal ``[K, 3]`` (object frame, central differences)."""
+    from envs import objects
+
+    d = objects.primitive_sdf(points, prims)
+    offsets = np.concatenate([np.eye(3), -np.eye(3)]) * eps
+    grads = objects.primitive_sdf((points[:, None] + offsets[None]).reshape(-1, 3), prims).reshape(-1, 6)
+    n = (grads[:, :3] - grads[:, 3:]) / (2 * eps)
+    return d, n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+
+
+def grasp_contacts(m, kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray, prims, gc) -> np.ndarray:
+    """``[N, 5]`` bool: fingers (thumb..little) whose human fingertip touches the held object.
+
+    A finger touches when its fingertip is within ``contact_reach`` of the surface on average
+    over the fully held frames; the thumb always does, and the nearest fingers are added up to
+    ``min_contacts``. Demos that never hold the object have no contacts.
+    """
+    from retarget.robots import HUMAN_TIPS
+
+    N = kp.shape[0]
+    out = np.zeros((N, 5), bool)
+    for i in range(N):
+        full = np.flatnonzero(held[i] >= 1.0)
+        if full.size == 0:
+            continue
+        R, p = object_pose[i, full, :3, :3], object_pose[i, full, :3, 3]
+        tips = np.einsum("tji,tkj->tki", R, kp[i, full][:, list(HUMAN_TIPS)] - p[:, None])
+        d = np.array([_sdf_and_normal(tips[:, f], prims)[0].mean() for f in range(5)])
+        c = d < gc.contact_reach
+        c[0] = True
+        order = np.argsort(np.where(c, -np.inf, d))
+        c[order[: max(gc.min_contacts, 1)]] = True
+        out[i] = c
+    return out
+
+
+def _set_object(m, d, pose: np.ndarray) -> None:
+    from scipy.spatial.transform import Rotation
+
+    adr = m.jnt_qposadr[m.joint("object_joint").id]
+    d.qpos[adr:adr + 3] = pose[:3, 3]
+    d.qpos[adr + 3:adr + 7] = Rotation.from_matrix(pose[:3, :3]).as_quat()[[3, 0, 1, 2]]
+
+
+def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, contacts: np.ndarray,
+                    prims, cfg) -> np.ndarray:
+    """Moves the robot fingertips in contact onto the held object's surface.
+
+    The robot hand is larger than the human one, so matching the scaled human vectors leaves its
+    fingertips off the object. At the middle fully held frame the hand joints (wrist and arm
+    fixed) are solved by Gauss-Newton so that each fingertip in contact sits ``tip_offset``
+    outside the collision surface and no other fingertip is closer than ``clear_offset``; the
+    arm's slide joints may shift the whole hand too (a world translation, regularised more
+    strongly), which absorbs the offset the hand-pose noise leaves after averaging. The change
+    is added to every held frame, weighted by ``held`` (the hand is rigid on the object there,
+    so one correction fits all of them).
+
+    Returns:
+      ``q [N, T, 30]`` (a new array), inside the joint and coupling limits.
+    """
+    import mujoco
+    from envs import scene
+    from retarget.kinematics import joint_space
+    from retarget.robots import get_robot
+
+    gc = cfg.grasp
+    robot = get_robot(cfg.retarget.robot)
+    space = joint_space(m, robot.joints, cfg.retarget.coupling_tol)
+    E, lower, upper = (np.asarray(x, np.float64) for x in (space.E, space.lower, space.upper))
+    # hand joints (after the arm and WRJ1/WRJ0) and the arm's world-frame slides ARTx/y/z
+    hand_vars = np.asarray([k >= 8 for k in space.free])
+    slide_vars = np.asarray([k < 3 for k in space.free])
+    moving = hand_vars | slide_vars
+    reg = np.where(hand_vars, 1e-4, gc.slide_weight)
+    sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
+    d = mujoco.MjData(m)
+    jac = np.zeros((3, m.nv))
+    out = q.copy()
+    for i in range(q.shape[0]):
+        full = np.flatnonzero(held[i] >= 1.0)
+        if full.size == 0:
+            continue
+        t = int(full[full.size // 2])
+        pose = object_pose[i, t]
+        R, p = pose[:3, :3], pose[:3, 3]
+        _set_object(m, d, pose)
+        z = np.asarray(space.from_q(q[i, t]), np.float64)
+        z0 = z.copy()
+        for _ in range(gc.snap_iters):
+            d.qpos[:30] = np.asarray(space.to_q(z))
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            tips = np.stack([d.site_xpos[s] for s in sites])
+            sdf, n = _sdf_and_normal((tips - p) @ R, prims)
+            n_world = n @ R.T
+            r = np.where(contacts[i], sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
+            rows = []
+            for f, s in enumerate(sites):
+                mujoco.mj_jacSite(m, d, jac, None, s)
+                rows.append(n_world[f] @ jac[:, :30] @ E)
+            J = np.stack(rows) * moving[None]
+            H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~moving)
+            dz = -np.linalg.solve(H, J.T @ r + reg * (z - z0))
+            z = np.clip(z + np.where(moving, dz, 0.0), lower, upper)
+        dq = np.asarray(space.to_q(z)) - q[i, t]
+        dq[3:8] = 0.0
+        moved = held[i] > 0
+        out[i, moved] = np.asarray(space.project(q[i, moved] + held[i, moved, None] * dq[None]))
+    return out
+
+
+def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, prims, gc) -> np.ndarray:
+    """Control offsets ``[N, M, nu]`` for the contact forces of the held object.
+
+    Inverse dynamics without constraint forces gives the motion, not the grasp: a held
+    object needs the fingers to press on it and the arm to carry its weight. Per control step,
+    weighted by ``held [N, M]``: each fingertip in contact pushes ``grip_force`` along the
+    inward surface normal (hand joints, ``J_tip^T f``), and the object's weight hangs on the
+    palm at the object's centre (arm and wrist joints, ``J^T m g``). The affine actuators
+    turn a joint torque ``tau`` into a control offset ``tau / (gain * gear)``.
+    """
+    import mujoco
+    from envs import scene
+
+    sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
+    palm = m.body("palm").id
+    obj = m.body("object").id
+    weight = float(m.body_subtreemass[obj]) * -float(m.opt.gravity[2])
+    gain = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
+    dof = np.asarray([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
+    d = mujoco.MjData(m)
+    jac = np.zeros((3, m.nv))
+    out = np.zeros(qpos.shape[:2] + (m.nu,), np.float32)
+    for i in range(qpos.shape[0]):
+        for k in np.flatnonzero(held[i] > 0):
+            d.qpos[:] = qpos[i, k]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            tau = np.zeros(m.nv)
+            if gc.grip_force > 0:
+                pose_R = d.xmat[obj].reshape(3, 3)
+                tips = np.stack([d.site_xpos[s] for s in sites])
+                _, n = _sdf_and_normal((tips - d.xpos[obj]) @ pose_R, prims)
+                for f in np.flatnonzero(contacts[i]):
+                    mujoco.mj_jacSite(m, d, jac, None, sites[f])
+                    hand = jac.copy()
+                    hand[:, :8] = 0.0  # an internal force of the hand: arm and wrist do not feel it
+                    tau += hand.T @ (-gc.grip_force * (pose_R @ n[f]))
+            if gc.carry_weight:
+                mujoco.mj_jac(m, d, jac, None, d.xipos[obj], palm)
+                arm = jac.copy()
+                arm[:, 8:] = 0.0
+                tau += arm.T @ np.array([0.0, 0.0, weight])
+            out[i, k] = held[i, k] * tau[dof] / gain
+    return out
+
+
+def _normalize(m, ctrl: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float]:
+    """Env actions of controls (clipped to [-1, 1]) and the fraction of valid entries clipped."""
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    a = (ctrl - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+    clipped = (np.abs(a) > 1.0) & (valid[..., None] > 0)
+    return np.clip(a, -1.0, 1.0).astype(np.float32), float(clipped.sum() / max(valid.sum() * m.nu, 1))
 
 
 # ----------------------------------------------------------------------------- translation
@@ -105,15 +370,29 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
         raise ValueError(f"translation is implemented for relocate; got task {task!r}")
     env = env if env is not None else envs.make(f"{task}-{obj}")
     cfg = cfg or default_config(objective)
+    from dexmv_jax import human
+
     demos = human_batch if human_batch is not None else human_demos(task, obj, source, num, noise, seed)
+    demos = human.fill_missing(demos)
+    if cfg.smooth:
+        demos = human.smooth(demos)
     m = env.mj_model
     t0 = time.perf_counter()
     kp = np.asarray(demos.keypoints)
     mask = np.asarray(demos.mask, np.float32) * np.asarray(demos.object_mask, np.float32)
+    object_pose = np.asarray(demos.object_pose)
+    gc = cfg.grasp
+    held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames)
+    if gc.stabilize:
+        kp = stabilize_grasp(kp, object_pose, held)
     jf = None if demos.joint_frames is None else np.asarray(demos.joint_frames)
     q, solve_info = pipeline.retarget_batch(m, kp, has_wrist=True, joint_frames=jf, mask=mask,
                                             config=cfg.retarget)
-    q = np.asarray(q)
+    q = np.array(q)
+    prims = _collision_primitives(env, obj)
+    contacts = grasp_contacts(m, kp, object_pose, held, prims, gc)
+    if gc.snap:
+        q = snap_fingertips(m, q, object_pose, held, contacts, prims, cfg)
     t_retarget = time.perf_counter() - t0
     base = np.asarray(m.qpos0, np.float32)
     actions, qpos, qvel, qacc, ainfo = pipeline.estimate_actions(env.unwrapped.mjx_compatible_model(), q, demos.fps, mask=mask,
@@ -121,16 +400,21 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     actions, qpos, qvel = (np.array(x) for x in (actions, qpos, qvel))
     valid = np.asarray(ainfo.mask)
     times = np.asarray(ainfo.time)
+    ctrl = np.array(ainfo.ctrl)
+    clip_fraction = float(ainfo.clip_fraction)
     N, M = actions.shape[:2]
     obj_adr = m.jnt_qposadr[m.joint("object_joint").id]
     obj_dof = m.jnt_dofadr[m.joint("object_joint").id]
-    object_pose = np.asarray(demos.object_pose)
     targets = np.asarray(_hindsight(demos))
     for i in range(N):
         qpos[i, :, obj_adr:obj_adr + 7] = _interp_object(object_pose[i][mask[i] > 0], demos.fps, times)
         # object velocity by finite differences of the interpolated positions
         qvel[i, :, obj_dof:obj_dof + 3] = np.gradient(qpos[i, :, obj_adr:obj_adr + 3], times, axis=0)
         qvel[i, :, obj_dof + 3:obj_dof + 6] = 0.0
+    if gc.grip_force > 0 or gc.carry_weight:
+        held100 = np.stack([np.interp(times * demos.fps, np.arange(held.shape[1]), h) for h in held])
+        ctrl = ctrl + contact_ctrl(m, qpos, held100, contacts, prims, gc)
+        actions, clip_fraction = _normalize(m, ctrl, valid)
     # horizon rule
     H = env.horizon
     lengths = valid.sum(1).astype(int)
@@ -157,7 +441,8 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
         "num_demos": int(N), "control_steps": int(out_mask.sum()),
         "tsv_residual_mm": 1000.0 * float(np.asarray(solve_info.tsv_error)[mask > 0].mean()),
         "limit_hit_fraction": float(np.mean(np.asarray(solve_info.limit_hits)[mask > 0] > 0)),
-        "clipped_action_fraction": float(ainfo.clip_fraction),
+        "clipped_action_fraction": clip_fraction,
+        "contact_fingers_mean": float(contacts.sum(1).mean()),
         "retarget_seconds": t_retarget, "total_seconds": time.perf_counter() - t0,
     }
     summary.update(replay_report(env, dataset))
