@@ -46,6 +46,18 @@ class AdroitTask:
         physics_lib.apply_options(model, cfg.physics)
         if cfg.physics.backend == "mjx":
             kwargs["contact_sensors"] = scene.contact_masks(model, self.sensors)
+        variants = self.variants()
+        self.num_variants = max(len(variants), 1)
+        if variants:
+            fields = [self.variant_fields(model, v) for v in variants]
+            if cfg.physics.backend == "native":
+                from envs import objects
+
+                kwargs["models"] = [objects.apply_object_fields(model, f) for f in fields]
+            else:
+                kwargs["variant_fields"] = {k: jnp.stack([jnp.asarray(f[k]) for f in fields])
+                                            for k in fields[0] if not k.startswith("bvh_")
+                                            and k != "geom_sameframe"}
         self.mj_model = model
         self.backend = physics_lib.make_backend(model, cfg.physics, **kwargs)
         lo, hi = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
@@ -73,6 +85,14 @@ class AdroitTask:
                                            noslip_iterations=0))
             self._mjx_model_copy = model
         return self._mjx_model_copy
+
+    def variants(self) -> list:
+        """Per-episode model variants (e.g. object scale x friction); [] for a single model."""
+        return []
+
+    def variant_fields(self, model: mujoco.MjModel, variant) -> dict:
+        """The MjModel fields of one variant (see ``envs.objects.object_param_fields``)."""
+        raise NotImplementedError
 
     # ----- contract --------------------------------------------------------------------
     @property
@@ -112,16 +132,20 @@ class AdroitTask:
     def reset(self, key: jax.Array) -> State:
         """Samples an initial state (DexMV's reset distribution by default)."""
         qpos, qvel, mocap_pos = self.sample_init(key)
-        return self.reset_to(key, qpos, qvel, mocap_pos)
+        variant = None
+        if self.num_variants > 1:  # each episode draws its model variant
+            variant = jax.random.randint(jax.random.fold_in(key, 1), (), 0, self.num_variants)
+        return self.reset_to(key, qpos, qvel, mocap_pos, variant=variant)
 
     def reset_to(self, key: jax.Array, qpos: jax.Array, qvel: jax.Array | None = None,
-                 mocap_pos: jax.Array | None = None) -> State:
+                 mocap_pos: jax.Array | None = None, variant: jax.Array | int | None = None) -> State:
         """Starts an episode from a given simulator state (demo replay, recorded evaluation).
 
         Args:
           key: unused by the built-in tasks; kept so resets share one signature.
           qpos: ``[nq]``; qvel: ``[nv]`` (zeros if None).
           mocap_pos: ``[nmocap, 3]`` task markers (relocate: the target), model default if None.
+          variant: model variant index (per-episode scale/friction), 0 if None.
         """
         del key
         m = self.mj_model
@@ -134,7 +158,9 @@ class AdroitTask:
         if mocap_pos is None:
             mocap_pos = self._init.mocap_pos
         mocap_pos = jnp.asarray(mocap_pos, physics_lib.float_dtype()).reshape(qpos.shape[:-1] + (m.nmocap, 3))
-        phys = self._init.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos)
+        variant = jnp.zeros(qpos.shape[:-1], jnp.int32) if variant is None else (
+            jnp.asarray(variant, jnp.int32) * jnp.ones(qpos.shape[:-1], jnp.int32))
+        phys = self._init.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos, variant=variant)
         return self._start(phys, self._empty_info())
 
     def step(self, state: State, action: jax.Array) -> State:

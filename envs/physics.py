@@ -127,6 +127,8 @@ class PhysicsState:
       time: ``[]`` simulated seconds.
       qacc_warmstart: ``[nv]`` solver warm start (MJX only; native restarts cold each env step).
       sensordata: ``[nsensordata]`` the scene's sensors, computed at the last physics step.
+      variant: ``[]`` int32 index of the model variant this element runs on (per-episode
+        object scale / friction; 0 when the env has a single model).
     """
 
     qpos: jax.Array
@@ -136,6 +138,7 @@ class PhysicsState:
     time: jax.Array
     qacc_warmstart: jax.Array
     sensordata: jax.Array
+    variant: jax.Array
 
 
 def float_dtype():
@@ -156,6 +159,7 @@ def initial_state(model: mujoco.MjModel) -> PhysicsState:
         time=jnp.zeros((), f),
         qacc_warmstart=jnp.zeros(model.nv, f),
         sensordata=jnp.asarray(data.sensordata, f),
+        variant=jnp.zeros((), jnp.int32),
     )
 
 
@@ -166,8 +170,8 @@ class NativeBackend:
       model: the compiled model (options already applied).
       substeps: physics steps per ``step`` call.
       nthread: rollout threads (0 = ``os.cpu_count()``).
-      models: optional per-batch-element models (same sizes), for per-episode dynamics
-        parameters; element ``i`` of a flattened batch uses ``models[i % len(models)]``.
+      models: optional model variants (same sizes, e.g. other object scales or frictions);
+        each batch element runs on ``models[state.variant]``.
     """
 
     name = "native"
@@ -209,12 +213,12 @@ class NativeBackend:
         m = self.model
         return state[:, 0], state[:, 1:1 + m.nq], state[:, 1 + m.nq:1 + m.nq + m.nv]
 
-    def _models_for(self, n: int):
+    def _models_for(self, variant: np.ndarray):
         if self.models is None:
             return self.model
-        return [self.models[i % len(self.models)] for i in range(n)]
+        return [self.models[int(v)] for v in np.asarray(variant).reshape(-1)]
 
-    def _host_step(self, dtype, qpos, qvel, mocap_pos, mocap_quat, time, ctrl):
+    def _host_step(self, dtype, qpos, qvel, mocap_pos, mocap_quat, time, ctrl, variant):
         # Callbacks may receive jax Arrays: copy to numpy before MuJoCo reads them.
         qpos, qvel, mocap_pos, mocap_quat, time, ctrl = (
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat, time, ctrl))
@@ -228,7 +232,8 @@ class NativeBackend:
         user = np.concatenate([flat(ctrl, m.nu), mp.reshape(n, -1), mq.reshape(n, -1)], 1)
         control = np.repeat(user.astype(np.float64)[:, None, :], self.substeps, axis=1)
         state, sensordata = self._runner().rollout(
-            self._models_for(n), self._datas(), state0.astype(np.float64), control,
+            self._models_for(np.broadcast_to(variant, batch_shape)), self._datas(),
+            state0.astype(np.float64), control,
             control_spec=self.control_spec,
         )
         t, q, v = self._unpack(state[:, -1])
@@ -237,7 +242,7 @@ class NativeBackend:
         return (f32(q, m.nq), f32(v, m.nv), f32(mp, m.nmocap, 3), f32(mq, m.nmocap, 4), f32(t),
                 f32(sensordata[:, -1], m.nsensordata))
 
-    def _host_forward(self, dtype, qpos, qvel, mocap_pos, mocap_quat):
+    def _host_forward(self, dtype, qpos, qvel, mocap_pos, mocap_quat, variant):
         qpos, qvel, mocap_pos, mocap_quat = (
             np.asarray(x, np.float64) for x in (qpos, qvel, mocap_pos, mocap_quat))
         m = self.model
@@ -248,7 +253,7 @@ class NativeBackend:
         mp = np.broadcast_to(mocap_pos, batch_shape + (m.nmocap, 3)).reshape(n, m.nmocap, 3)
         mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(n, m.nmocap, 4)
         out = np.zeros((qpos_f.shape[0], m.nsensordata), dtype)
-        models = self._models_for(qpos_f.shape[0])
+        models = self._models_for(np.broadcast_to(variant, batch_shape))
         data = self._datas()[0]
         for i in range(qpos_f.shape[0]):
             mi = models if isinstance(models, mujoco.MjModel) else models[i]
@@ -266,7 +271,7 @@ class NativeBackend:
         shape = jax.ShapeDtypeStruct(state.qpos.shape[:-1] + (self.model.nsensordata,), float_dtype())
         sensordata = jax.pure_callback(
             functools.partial(_on_host_thread, self._host_forward, np.dtype(float_dtype())), shape,
-            state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
+            state.qpos, state.qvel, state.mocap_pos, state.mocap_quat, state.variant,
             vmap_method="broadcast_all",
         )
         return state.replace(sensordata=sensordata)
@@ -280,7 +285,7 @@ class NativeBackend:
         qpos, qvel, mocap_pos, mocap_quat, time, sensordata = jax.pure_callback(
             functools.partial(_on_host_thread, self._host_step, np.dtype(float_dtype())), shapes,
             state.qpos, state.qvel, state.mocap_pos, state.mocap_quat,
-            state.time, ctrl.astype(float_dtype()), vmap_method="broadcast_all",
+            state.time, ctrl.astype(float_dtype()), state.variant, vmap_method="broadcast_all",
         )
         return state.replace(qpos=qpos, qvel=qvel, mocap_pos=mocap_pos, mocap_quat=mocap_quat,
                              time=time, sensordata=sensordata)
@@ -297,13 +302,17 @@ class MjxBackend:
     name = "mjx"
     differentiable = True
 
-    def __init__(self, model: mujoco.MjModel, substeps: int, contact_sensors: Sequence = ()):
+    def __init__(self, model: mujoco.MjModel, substeps: int, contact_sensors: Sequence = (),
+                 variant_fields: dict | None = None):
         from mujoco import mjx
 
         self._mjx = mjx
         self.model = model
         self.substeps = int(substeps)
         self.mjx_model = mjx.put_model(model)
+        # {mjx.Model field: [num_variants, ...]}: the fields that differ between model
+        # variants, selected per batch element by ``state.variant``.
+        self.variant_fields = variant_fields or {}
         # (sensordata index, geom mask 1, geom mask 2): MJX has no body-matching contact
         # sensor, so the count of contacts between the two geom sets is computed here.
         self.contact_sensors = [(i, np.asarray(a), np.asarray(b)) for i, a, b in contact_sensors]
@@ -329,14 +338,20 @@ class MjxBackend:
             mocap_quat=state.mocap_quat, time=state.time, qacc_warmstart=state.qacc_warmstart,
         )
 
-    def forward(self, state: PhysicsState, mjx_model=None) -> PhysicsState:
+    def _model(self, state: PhysicsState, mjx_model=None):
         m = mjx_model if mjx_model is not None else self.mjx_model
+        if self.variant_fields:
+            m = m.replace(**{k: v[state.variant] for k, v in self.variant_fields.items()})
+        return m
+
+    def forward(self, state: PhysicsState, mjx_model=None) -> PhysicsState:
+        m = self._model(state, mjx_model)
         d = self._mjx.forward(m, self._data(state, m))
         return state.replace(sensordata=self._sensordata(d))
 
     def step(self, state: PhysicsState, ctrl: jax.Array, mjx_model=None) -> PhysicsState:
         mjx = self._mjx
-        m = mjx_model if mjx_model is not None else self.mjx_model
+        m = self._model(state, mjx_model)
         d = self._data(state, m).replace(ctrl=ctrl)
 
         def body(d, _):

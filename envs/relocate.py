@@ -15,6 +15,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 
 from envs import objects, scene
 from envs.adroit import AdroitTask
@@ -52,6 +53,11 @@ class RelocateConfig:
     target_low: tuple[float, float, float] = (-0.30, -0.15, 0.15)
     target_high: tuple[float, float, float] = (0.10, 0.15, 0.25)
     success_threshold: float = 0.1
+    # Per-episode variation inside one batch (each episode draws one combination): object
+    # scales (collision geometry and dynamics; the visual mesh keeps object_scale) and
+    # multipliers of the sliding friction. Empty = fixed object_scale / friction.
+    scale_choices: tuple[float, ...] = ()
+    friction_choices: tuple[float, ...] = ()
     reward: RelocateReward = RelocateReward()
     physics: PhysicsConfig = PhysicsConfig()
 
@@ -87,7 +93,7 @@ class Relocate(AdroitTask):
         scene.apply_dexmv_hand_edits(spec, variant="relocate")
         info = objects.object_info(cfg.obj)
         # DexMV places the object at the unscaled half height: scaled objects drop a few mm.
-        objects.add_object(spec, cfg.obj, scale=cfg.object_scale, friction=cfg.friction,
+        self.object_geoms = objects.add_object(spec, cfg.obj, scale=cfg.object_scale, friction=cfg.friction,
                            collision=cfg.collision, body_name="object",
                            margin=cfg.object_margin, solref=cfg.object_solref, condim=cfg.object_condim,
                            pos=(0.0, 0.0, info.size[2] / 2))
@@ -99,6 +105,20 @@ class Relocate(AdroitTask):
             ("contact", "contact", (scene.HAND_ROOT_BODY, "object")),
         ])
         return spec
+
+    def variants(self) -> list:
+        if not (self.cfg.scale_choices or self.cfg.friction_choices):
+            return []
+        if self.cfg.collision != "primitives" and self.cfg.scale_choices:
+            raise ValueError("scale_choices needs collision='primitives' (hull geometry cannot rescale)")
+        scales = self.cfg.scale_choices or (self.cfg.object_scale,)
+        frictions = self.cfg.friction_choices or (1.0,)
+        return [(float(s), float(f)) for s in scales for f in frictions]
+
+    def variant_fields(self, model: mujoco.MjModel, variant) -> dict:
+        scale, friction = variant
+        f = np.asarray(self.cfg.friction, np.float64) * np.array([friction, 1.0, 1.0])
+        return objects.object_param_fields(model, self.object_geoms, scale, f)
 
     def sample_init(self, key: jax.Array):
         m = self.mj_model
@@ -144,6 +164,9 @@ class Relocate(AdroitTask):
         }
         reward = sum(terms.values())
         metrics = {f"reward/{k}": v for k, v in terms.items()}
+        if self.num_variants > 1:
+            table = jnp.asarray(self.variants(), jnp.float32)
+            metrics.update(object_scale=table[phys.variant, 0], friction_scale=table[phys.variant, 1])
         metrics.update(
             success=(d_obj_target < self.cfg.success_threshold).astype(phys.qpos.dtype),
             obj_target_dist=d_obj_target,

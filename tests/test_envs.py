@@ -307,3 +307,20 @@ def test_mjx_matches_native_in_contact(mjx_env, native_parity_env, mjx_scan):
     obj_native = np.asarray(q_native)[:, 30:33]
     obj_mjx = np.asarray(q_mjx)[:, 30:33]
     assert np.abs(obj_native - obj_mjx).max() <= 5e-3
+
+
+def test_per_episode_scale_and_friction_inside_one_batch():
+    """Each episode draws its object scale and friction; the physics follows per element."""
+    env = envs.make("relocate-mug", scale_choices=(0.6, 0.8, 1.0), friction_choices=(0.8, 1.2))
+    batch = 24
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    step = jax.jit(jax.vmap(env.step))
+    for _ in range(30):  # the object drops onto the table and settles
+        s = step(s, jnp.zeros((batch, 30)))
+    scale = np.asarray(s.metrics["object_scale"])
+    assert len(set(scale.tolist())) == 3 and len(set(np.asarray(s.metrics["friction_scale"]).tolist())) == 2
+    # resting height = half the scaled mug height, per element
+    half = 0.5 * objects.object_info("mug").size[2] * scale
+    np.testing.assert_allclose(np.asarray(s.physics.qpos[:, 32]), half, atol=2e-3)
+    with pytest.raises(ValueError, match="primitives"):
+        envs.make("relocate-mug", collision="hull", scale_choices=(0.7, 0.8))
