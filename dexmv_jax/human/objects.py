@@ -1,7 +1,7 @@
 """The DexMV objects as the human-demo side needs them: names, YCB-Video ids, sizes, rest poses.
 
-Sizes are DexMV's ``YCB_SIZE`` (unscaled, metres, in DexMV's object frame); the simulator's
-``envs/objects.py`` carries the same numbers. Rest orientations are DexMV's ``YCB_ORIENTATION``
+Sizes are DexMV's ``YCB_SIZE`` (unscaled, metres, in DexMV's object frame), read from the
+simulator's table in ``envs/objects.py``. Rest orientations are DexMV's ``YCB_ORIENTATION``
 (wxyz): the orientation each object has when it stands on the table at the start of a task.
 
 ``GRASP_SHAPES`` approximates each object by one primitive (a rounded box, an upright
@@ -16,41 +16,21 @@ from typing import Literal
 
 import numpy as np
 
-OBJECT_IDS: dict[str, int] = {
-    "sugar_box": 3,
-    "tomato_soup_can": 4,
-    "mustard_bottle": 5,
-    "banana": 10,
-    "mug": 14,
-    "large_clamp": 19,
-}
+from envs import objects as _sim_objects
+
+# One source of truth for DexMV's object table: the simulator's (envs/objects.py).
+_NAMES = ("mustard_bottle", "sugar_box", "tomato_soup_can", "large_clamp", "mug", "banana")
+
+OBJECT_IDS: dict[str, int] = {n: _sim_objects.object_info(n).video_id for n in _NAMES}
 ID_TO_OBJECT: dict[int, str] = {v: k for k, v in OBJECT_IDS.items()}
 
-YCB_SIZE: dict[str, tuple[float, float, float]] = {
-    "mustard_bottle": (0.0576, 0.0959, 0.1913),
-    "sugar_box": (0.0495, 0.0940, 0.1760),
-    "tomato_soup_can": (0.0677, 0.0679, 0.1018),
-    "large_clamp": (0.1659, 0.1216, 0.0364),
-    "mug": (0.1169, 0.0930, 0.0813),
-    "banana": (0.1088, 0.1784, 0.0366),
-}
+YCB_SIZE: dict[str, tuple[float, float, float]] = {n: _sim_objects.object_info(n).size for n in _NAMES}
 
 YCB_ORIENTATION: dict[str, tuple[float, float, float, float]] = {
-    "mustard_bottle": (0.5, 0.0, 0.0, 0.866),
-    "mug": (0.707, 0.0, 0.0, 0.707),
-    "large_clamp": (0.0, 0.0, 0.0, 1.0),
-    "sugar_box": (1.0, 0.0, 0.0, 0.0),
-    "tomato_soup_can": (1.0, 0.0, 0.0, 0.0),
-    "banana": (1.0, 0.0, 0.0, 0.0),
+    n: _sim_objects.object_info(n).orientation for n in _NAMES
 }
 
-RELOCATE_OBJECTS: tuple[str, ...] = (
-    "mustard_bottle",
-    "sugar_box",
-    "tomato_soup_can",
-    "large_clamp",
-    "mug",
-)
+RELOCATE_OBJECTS: tuple[str, ...] = _sim_objects.RELOCATE_OBJECTS
 
 # The relocate env builds its objects at scale 0.8 (DexMV's example configs).
 RELOCATE_OBJECT_SCALE = 0.8
