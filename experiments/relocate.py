@@ -22,14 +22,17 @@ from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def main(argv=None, task: str = "relocate") -> dict:
-    p = argparse.ArgumentParser(prog=f"python -m experiments.{task}", description=__doc__,
+def main(argv=None, task: str = "relocate", doc: str | None = None) -> dict:
+    """Parses the command line of ``experiments.<task>``, then trains and evaluates."""
+    p = argparse.ArgumentParser(prog=f"python -m experiments.{task}", description=doc or __doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--obj", required=True, choices=list(RELOCATE_OBJECTS))
+    if task == "relocate":
+        p.add_argument("--obj", required=True, choices=list(RELOCATE_OBJECTS))
     p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
     common.add_common_args(p)
     args = p.parse_args(argv)
-    cfg = common.make_config(task, args.obj, args.algo, args.preset, common.overrides_from_args(args))
+    obj = getattr(args, "obj", "")
+    cfg = common.make_config(task, obj, args.algo, args.preset, common.overrides_from_args(args))
     if args.print_config:
         from dexmv_jax.config import to_json
 

@@ -77,3 +77,18 @@ def test_smoke_run_per_algorithm(algo, demo_file, tmp_path, capsys):
     capsys.readouterr()
     evaluate.main([str(run), "--episodes", "2"])
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith("success=")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("task", ["pour", "place_inside"])
+def test_pour_and_place_smoke_runs(task, tmp_path):
+    import importlib
+
+    cli = importlib.import_module(f"experiments.{task}")
+    summary = cli.main(["--algo", "trpo", "--preset", "smoke", "--out", str(tmp_path), "run.video=false"])
+    assert summary["env"] == task and summary["iterations"] == 2
+    assert "score" in summary["metrics"] and 0.0 <= summary["metrics"]["score"] <= 1.0
+    # demo-based algorithms need robot demos: the error says what is valid
+    with pytest.raises(ValueError, match="relocate"):
+        cli.main(["--algo", "dapg", "--preset", "smoke", "--out", str(tmp_path), "run.video=false"])
