@@ -1,6 +1,7 @@
 """Environment registry: ``envs.make(name, **overrides)`` and ``envs.registered()``.
 
-Names: ``relocate-<object>`` for the five DexMV relocate objects. Overrides are config
+Names: ``relocate-<object>`` for the five DexMV relocate objects, ``pour`` and
+``place_inside``. Overrides are config
 fields, either as keywords (``envs.make("relocate-mug", horizon=200, backend="mjx")``;
 ``backend`` is short for ``physics.backend``) or as ``key.sub=value`` strings
 (``envs.make("relocate-mug", overrides=["physics.iterations=4"])``).
@@ -58,47 +59,22 @@ def make_from_config(name: str, cfg: Any) -> Any:
     return _REGISTRY[name][1](cfg)
 
 
-def _relocate_config(obj: str) -> Any:
-    from envs import relocate  # imported on use: `import envs` stays light for toy envs
+def _lazy(module: str, attr: str, *args: Any) -> Callable[..., Any]:
+    """``envs.<module>.<attr>(*args, ...)``, imported on first use: `import envs` stays light."""
 
-    return relocate.default_config(obj)
+    def call(*more: Any) -> Any:
+        import importlib
 
+        return getattr(importlib.import_module(f"envs.{module}"), attr)(*args, *more)
 
-def _relocate(cfg: Any) -> Any:
-    from envs import relocate
-
-    return relocate.Relocate(cfg)
-
-
-def _pour_config() -> Any:
-    from envs import pour
-
-    return pour.default_config()
-
-
-def _pour(cfg: Any) -> Any:
-    from envs import pour
-
-    return pour.Pour(cfg)
-
-
-def _place_inside_config() -> Any:
-    from envs import place_inside
-
-    return place_inside.default_config()
-
-
-def _place_inside(cfg: Any) -> Any:
-    from envs import place_inside
-
-    return place_inside.PlaceInside(cfg)
+    return call
 
 
 def _register_builtin() -> None:
     for obj in RELOCATE_OBJECTS:
-        register(f"relocate-{obj}", lambda obj=obj: _relocate_config(obj), _relocate)
-    register("pour", _pour_config, _pour)
-    register("place_inside", _place_inside_config, _place_inside)
+        register(f"relocate-{obj}", _lazy("relocate", "default_config", obj), _lazy("relocate", "Relocate"))
+    register("pour", _lazy("pour", "default_config"), _lazy("pour", "Pour"))
+    register("place_inside", _lazy("place_inside", "default_config"), _lazy("place_inside", "PlaceInside"))
 
 
 _register_builtin()

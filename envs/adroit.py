@@ -8,7 +8,6 @@ success): pure JAX functions of the physics state, identical for both backends.
 from __future__ import annotations
 
 import dataclasses
-import dataclasses
 from typing import Any
 
 import jax
