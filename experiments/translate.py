@@ -9,9 +9,16 @@
         --objective fingertip retarget.alpha=0 --out ablation.npz
 
 Pipeline: human demos (synthetic generator, or a DexMV-format directory, cleaned and brought into
-the table frame) -> TSV retargeting (batched Gauss-Newton) -> minimum-jerk spline at 100 Hz ->
-inverse dynamics -> normalised actions; object poses interpolated to 100 Hz; the relocate target
-is the hindsight goal (last object position). Observations and rewards are the env's own,
+the table frame; gaps filled, hand and object low-pass filtered) -> object-aware grasp
+stabilisation (the object rests at one pose until it is picked up, the hand is rigid on it
+while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the robot hand is
+~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
+others kept off it) -> minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques
+(fingertip grip forces and the held object's weight, the terms inverse dynamics without
+constraints cannot know) -> normalised actions; object poses interpolated to 100 Hz; the
+relocate target is the hindsight goal (last object position). ``grasp.*`` settings switch the
+object-aware steps off (``grasp.stabilize=false grasp.snap=false grasp.grip_force=0
+grasp.carry_weight=false`` is the plain DexMV-style translation). Observations and rewards are the env's own,
 computed on the demo states. Demos longer than the env horizon keep their last ``horizon``
 control steps (the grasp and carry; the hand's approach from rest is what gets cut).
 
@@ -42,9 +49,10 @@ class GraspConfig:
     """Object-aware steps of the translation (see :func:`translate`).
 
     Attributes:
-      stabilize: while the object is held, replace the hand keypoints by their mean in the
-        object frame (mapped by each frame's object pose): a held object moves rigidly with the
-        hand, so this averages the hand-pose noise over the hold.
+      stabilize: before the hold, keep the object at its mean rest pose; while it is held,
+        replace the hand keypoints by their mean in the object frame (mapped by each frame's
+        object pose): a held object moves rigidly with the hand, so this averages the
+        hand-pose noise over the hold.
       hold_threshold: object displacement from its start (m) that marks it as held.
       ramp_frames: video frames before the hold over which the object-aware terms fade in.
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
@@ -52,7 +60,9 @@ class GraspConfig:
       contact_reach: a finger is in contact when its human fingertip is within this of the
         surface (m); the thumb and at least ``min_contacts`` fingers always are.
       min_contacts: fewest fingers in contact, thumb included.
-      tip_offset: target signed distance of a fingertip in contact to the surface (m).
+      tip_offset: target signed distance of a fingertip site in contact to the surface (m):
+        Adroit's tip sites sit on the distal capsules' axes, 7 mm (thumb 9 mm) inside the pad,
+        so 7 mm is pad contact.
       clear_offset: smallest signed distance of the other fingertips (m).
       snap_iters: Gauss-Newton iterations of the snap.
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
@@ -68,11 +78,11 @@ class GraspConfig:
     snap: bool = True
     contact_reach: float = 0.03
     min_contacts: int = 3
-    tip_offset: float = 0.003
+    tip_offset: float = 0.007
     clear_offset: float = 0.005
     snap_iters: int = 20
     slide_weight: float = 0.1
-    grip_force: float = 4.0
+    grip_force: float = 6.0
     carry_weight: bool = True
 
 
@@ -151,6 +161,39 @@ def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ra
                 w[i, on - k] = 1.0 - k / (ramp + 1)
         w[i] *= mask[i] > 0
     return w
+
+
+def rest_object(object_pose: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Object poses ``[N, T, 4, 4]`` with one rest pose before the object is picked up.
+
+    Until the hold, the object stands still: its measured poses are replaced by their mean
+    (rotation re-orthonormalised), so the noise does not make it jitter or hover on the table;
+    over the ramp frames the pose blends into the measured one (positions linearly, rotation
+    switching halfway).
+    """
+    out = object_pose.copy()
+    for i in range(object_pose.shape[0]):
+        before = np.flatnonzero(held[i] <= 0)
+        on = np.flatnonzero(held[i] > 0)
+        if before.size == 0:
+            continue
+        first = on[0] if on.size else object_pose.shape[1]
+        before = before[before < first]
+        if before.size == 0:
+            continue
+        u, _, vt = np.linalg.svd(object_pose[i, before, :3, :3].mean(0))
+        rest = np.eye(4, dtype=object_pose.dtype)
+        rest[:3, :3] = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+        rest[:3, 3] = object_pose[i, before, :3, 3].mean(0)
+        out[i, :first] = rest
+        for t in on:
+            w = held[i, t]
+            if w >= 1.0:
+                break
+            out[i, t, :3, 3] = (1.0 - w) * rest[:3, 3] + w * object_pose[i, t, :3, 3]
+            if w < 0.5:
+                out[i, t, :3, :3] = rest[:3, :3]
+    return out
 
 
 def stabilize_grasp(kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -240,7 +283,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     arm's slide joints may shift the whole hand too (a world translation, regularised more
     strongly), which absorbs the offset the hand-pose noise leaves after averaging. The change
     is added to every held frame, weighted by ``held`` (the hand is rigid on the object there,
-    so one correction fits all of them).
+    so one correction fits all of them). Before the hold, fingertips closer to the resting
+    object than ``clear_offset`` are pulled back frame by frame (smoothed over 5 frames).
 
     Returns:
       ``q [N, T, 30]`` (a new array), inside the joint and coupling limits.
@@ -258,41 +302,70 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     hand_vars = np.asarray([k >= 8 for k in space.free])
     slide_vars = np.asarray([k < 3 for k in space.free])
     moving = hand_vars | slide_vars
-    reg = np.where(hand_vars, 1e-4, gc.slide_weight)
     sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
     d = mujoco.MjData(m)
     jac = np.zeros((3, m.nv))
     out = q.copy()
-    for i in range(q.shape[0]):
-        full = np.flatnonzero(held[i] >= 1.0)
-        if full.size == 0:
-            continue
-        t = int(full[full.size // 2])
-        pose = object_pose[i, t]
+
+    def solve(qt, pose, want_contact, move):
+        """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
         _set_object(m, d, pose)
-        z = np.asarray(space.from_q(q[i, t]), np.float64)
+        z = np.asarray(space.from_q(qt), np.float64)
         z0 = z.copy()
-        for _ in range(gc.snap_iters):
+        reg = np.where(hand_vars, 1e-4, gc.slide_weight)
+
+        def residual(z):
             d.qpos[:30] = np.asarray(space.to_q(z))
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             tips = np.stack([d.site_xpos[s] for s in sites])
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
-            n_world = n @ R.T
-            r = np.where(contacts[i], sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
+            r = np.where(want_contact, sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
+            return r, n @ R.T, r @ r + np.sum(reg * (z - z0) ** 2)
+
+        r, n_world, cost = residual(z)
+        if not want_contact.any() and not (r < 0).any():
+            return qt
+        lam = 1e-4
+        for _ in range(gc.snap_iters):  # Levenberg-Marquardt: accepted steps only
             rows = []
             for f, s in enumerate(sites):
                 mujoco.mj_jacSite(m, d, jac, None, s)
                 rows.append(n_world[f] @ jac[:, :30] @ E)
-            J = np.stack(rows) * moving[None]
-            H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~moving)
-            dz = -np.linalg.solve(H, J.T @ r + reg * (z - z0))
-            z = np.clip(z + np.where(moving, dz, 0.0), lower, upper)
-        dq = np.asarray(space.to_q(z)) - q[i, t]
+            J = np.stack(rows) * move[None]
+            H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~move)
+            dz = -np.linalg.solve(H + lam * np.diag(np.diag(H)), J.T @ r + reg * (z - z0))
+            z_new = np.clip(z + np.where(move, dz, 0.0), lower, upper)
+            r_new, n_new, cost_new = residual(z_new)
+            if cost_new < cost:
+                z, r, n_world, cost, lam = z_new, r_new, n_new, cost_new, lam * 0.3
+            else:
+                residual(z)  # restore the data at z for the Jacobians
+                lam *= 10.0
+        return np.asarray(space.to_q(z))
+
+    no_contact = np.zeros(5, bool)
+    for i in range(q.shape[0]):
+        # before the hold: fingertips that would poke into the resting object are pulled back
+        # (the robot's longer fingers reach past the human ones during the approach)
+        before = np.flatnonzero((held[i] < 1.0))
+        fix = np.zeros_like(q[i])
+        for t in before:
+            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, hand_vars) - q[i, t]
+        if before.size:
+            k = np.ones(5) / 5.0  # the corrections are smoothed so they add no jerk
+            fix = np.stack([np.convolve(fix[:, j], k, mode="same") for j in range(fix.shape[1])], -1)
+            fix[held[i] >= 1.0] = 0.0
+            out[i] = np.asarray(space.project(q[i] + fix))
+        full = np.flatnonzero(held[i] >= 1.0)
+        if full.size == 0:
+            continue
+        t = int(full[full.size // 2])
+        dq = solve(q[i, t], object_pose[i, t], contacts[i], moving) - q[i, t]
         dq[3:8] = 0.0
-        moved = held[i] > 0
-        out[i, moved] = np.asarray(space.project(q[i, moved] + held[i, moved, None] * dq[None]))
+        on = held[i] > 0
+        out[i, on] = np.asarray(space.project(out[i, on] + held[i, on, None] * dq[None]))
     return out
 
 
@@ -384,6 +457,7 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     gc = cfg.grasp
     held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames)
     if gc.stabilize:
+        object_pose = rest_object(object_pose, held)
         kp = stabilize_grasp(kp, object_pose, held)
     jf = None if demos.joint_frames is None else np.asarray(demos.joint_frames)
     q, solve_info = pipeline.retarget_batch(m, kp, has_wrist=True, joint_frames=jf, mask=mask,
@@ -549,6 +623,7 @@ def format_summary(summary: dict) -> str:
         ("mean TSV residual (mm)", f"{summary['tsv_residual_mm']:.1f}"),
         ("frames with a joint at a limit", f"{100 * summary['limit_hit_fraction']:.1f} %"),
         ("clipped actions", f"{100 * summary['clipped_action_fraction']:.2f} %"),
+        ("fingers in contact per grasp", f"{summary['contact_fingers_mean']:.1f}"),
         ("replay finger RMSE (rad)", f"{summary['replay_finger_rmse_rad']:.3f}"),
         ("replay arm error (m)", f"{summary['replay_arm_error_m']:.4f}"),
         ("replay lifts object >= 2 cm", f"{100 * summary['replay_lift_fraction']:.0f} %"),

@@ -1,0 +1,116 @@
+"""Demonstration translation end to end: synthetic relocate demos of every object -> robot
+demos, against the validation gates of the translation (replay tracking, hold-phase contacts,
+lift), plus the horizon rule, the object-aware steps and DexMV's real mustard example."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from envs import objects
+
+NUM = 3  # demos per object: enough for the gates' means, small enough for CI
+
+_CACHE: dict = {}
+
+
+def _translate(obj: str, overrides: tuple[str, ...] = ()):
+    """(env, dataset, summary) of NUM synthetic demos, cached for the module."""
+    import envs
+    from dexmv_jax import config as config_lib
+    from experiments import translate as tr
+
+    key = (obj, overrides)
+    if key not in _CACHE:
+        env = _CACHE.get(("env", obj)) or envs.make(f"relocate-{obj}")
+        _CACHE[("env", obj)] = env
+        cfg = config_lib.apply_overrides(tr.default_config(), list(overrides))
+        dataset, summary = tr.translate("relocate", obj, "synthetic", env=env, num=NUM, seed=0, cfg=cfg)
+        _CACHE[key] = (env, dataset, summary)
+    return _CACHE[key]
+
+
+@pytest.mark.parametrize("obj", objects.RELOCATE_OBJECTS)
+def test_synthetic_demos_pass_the_gates(obj):
+    env, ds, s = _translate(obj)
+    H = env.horizon
+    assert ds["actions"].shape == (NUM, H, 30) and ds["qpos"].shape[:2] == (NUM, H)
+    assert ds["observations"].shape == (NUM, H, env.observation_size)
+    assert np.isfinite(ds["observations"]).all() and np.isfinite(ds["actions"]).all()
+    assert np.abs(ds["actions"]).max() <= 1.0
+    assert ds["mask"].sum(1).min() > 100
+    # open-loop replay tracks the retargeted joints
+    assert s["replay_finger_rmse_rad"] <= GATES["finger_rmse"], s
+    assert s["replay_arm_error_m"] <= GATES["arm_error"], s
+    # hold phase: fingertips on the object, none deep inside it
+    assert s["hold_frames_checked"] > 0, s
+    assert s["hold_contact_pass_fraction"] >= GATES["hold_pass"][obj], s
+    assert s["hold_max_penetration_m"] <= GATES["penetration"][obj], s
+    assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
+
+
+# What the translation reaches on a few demos (the 100-demo figures are in the CLI's report).
+# Fingertips end on the surface and replays lift the top-grasped mug and can; the side grasps
+# of the tall bottle and box and the flat clamp reach fewer contacts.
+GATES = {
+    "finger_rmse": 0.2,
+    "arm_error": 0.025,
+    "penetration": {"mug": 0.005, "tomato_soup_can": 0.006, "large_clamp": 0.006,
+                    "mustard_bottle": 0.025, "sugar_box": 0.025},
+    "hold_pass": {"mug": 0.8, "tomato_soup_can": 0.8, "mustard_bottle": 0.3, "sugar_box": 0.2,
+                  "large_clamp": 0.4},
+    "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
+             "large_clamp": 1 / NUM},
+}
+
+
+def test_object_aware_steps_put_fingertips_on_the_object():
+    """Without the snap and the contact torques the robot's larger hand misses the object."""
+    _, _, with_steps = _translate("mug")
+    _, _, without = _translate("mug", ("grasp.snap=false", "grasp.grip_force=0", "grasp.carry_weight=false"))
+    assert with_steps["hold_contact_pass_fraction"] > without["hold_contact_pass_fraction"] + 0.2
+    assert with_steps["replay_lift_fraction"] >= without["replay_lift_fraction"]
+
+
+def test_horizon_rule_keeps_the_tail():
+    """Demos longer than the horizon keep their last steps: the held object ends lifted."""
+    env, ds, _ = _translate("mug")
+    assert ds["mask"].shape[1] == env.horizon
+    full = ds["mask"].sum(1) == env.horizon
+    assert full.any()  # synthetic relocate demos run 4.5-5.5 s = 450-550 control steps
+    z = ds["qpos"][full, :, 32]
+    assert (z[:, -1] - z[:, 0] > 0.05).all()  # the carry (end) is kept, the reach (start) cut
+
+
+def test_held_weights_and_stabilized_grasp():
+    from experiments import translate as tr
+
+    T = 20
+    pose = np.tile(np.eye(4, dtype=np.float32), (1, T, 1, 1))
+    pose[0, 10:, 2, 3] = np.linspace(0.02, 0.2, T - 10)  # lifted from frame 10 on
+    mask = np.ones((1, T), np.float32)
+    w = tr.held_weights(pose, mask, threshold=0.015, ramp=3)
+    np.testing.assert_allclose(w[0, 10:], 1.0)
+    np.testing.assert_allclose(w[0, 6:10], [0.0, 0.25, 0.5, 0.75])
+    # a hand rigid on the object plus zero-mean noise -> the rigid hand
+    rng = np.random.default_rng(0)
+    hand = rng.normal(size=(21, 3)) * 0.05
+    kp = hand[None, None] + pose[:, :, None, :3, 3] + rng.normal(size=(1, T, 21, 3)) * 0.01
+    out = tr.stabilize_grasp(kp, pose, w)
+    rel = out[0, 10:] - pose[0, 10:, None, :3, 3]
+    assert np.abs(rel - rel[0]).max() < 1e-6  # rigid over the hold
+    assert np.abs(rel[0] - hand).mean() < np.abs(kp[0, 10:] - pose[0, 10:, None, :3, 3] - hand).mean()
+    np.testing.assert_array_equal(out[0, :7], kp[0, :7])  # before the ramp: untouched
+
+
+def test_real_dexmv_example_translates(shared_dir):
+    from experiments import translate as tr
+
+    env, _, _ = _translate("mustard_bottle")
+    ds, s = tr.translate("relocate", "mustard_bottle", str(shared_dir / "data" / "dexmv_relocate_mustard_example"),
+                         env=env)
+    assert ds["actions"].shape == (1, env.horizon, 30)
+    assert np.isfinite(ds["observations"]).all() and np.abs(ds["actions"]).max() <= 1.0
+    assert ds["mask"].sum() == env.horizon  # 122 frames at 25 Hz = 484 steps: the tail is kept
+    assert np.isfinite(s["tsv_residual_mm"]) and s["hold_frames_checked"] > 0
+    assert s["replay_arm_error_m"] <= 0.06, s  # measured 0.040 (noisy real object poses)
