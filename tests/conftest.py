@@ -1,4 +1,4 @@
-"""Shared test set-up: a persistent JAX compilation cache and the ../shared data location."""
+"""Shared test set-up: JAX on CPU, headless GL, an opt-in compilation cache, ../shared."""
 
 import os
 from pathlib import Path
@@ -13,9 +13,12 @@ import jax  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 
-# MJX compiles take 25-60 s on a 2-core CPU; the cache makes reruns fast.
-jax.config.update("jax_compilation_cache_dir", str(ROOT / ".cache" / "jax"))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+# MJX compiles take 25-60 s on a 2-core CPU: DEXMV_JAX_CACHE=1 keeps compiled programs in
+# .cache/jax for faster reruns. Off by default: writing that cache aborted the process once
+# (inside jax's put_executable_and_time), and a fresh CI clone gains little from it.
+if os.environ.get("DEXMV_JAX_CACHE") == "1":
+    jax.config.update("jax_compilation_cache_dir", str(ROOT / ".cache" / "jax"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
 
 @pytest.fixture(scope="session")
