@@ -34,6 +34,7 @@ BACKENDS = ("native", "mjx")
 _HOST_STACK_BYTES = 64 << 20
 _host_executor = None
 _host_executor_lock = threading.Lock()
+_ROLLOUT_POOLS: dict = {}
 
 
 def _on_host_thread(fn, *args):
@@ -184,7 +185,6 @@ class NativeBackend:
         self.nthread = int(nthread) or (os.cpu_count() or 1)
         self.models = list(models) if models else None
         self._datas_cache = None  # host objects, only touched on the host physics thread
-        self._pool = None
         self.state_size = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         expected = 1 + model.nq + model.nv
         # Mocap poses are user inputs in MuJoCo's state taxonomy: they travel with the controls.
@@ -203,11 +203,14 @@ class NativeBackend:
         return self._datas_cache
 
     def _runner(self):
-        if self._pool is None:
+        # One thread pool per process and thread count, shared by every env: all host physics
+        # runs on the single host thread, so envs never use a pool at the same time.
+        pool = _ROLLOUT_POOLS.get(self.nthread)
+        if pool is None:
             from mujoco import rollout
 
-            self._pool = rollout.Rollout(nthread=self.nthread)
-        return self._pool
+            pool = _ROLLOUT_POOLS[self.nthread] = rollout.Rollout(nthread=self.nthread)
+        return pool
 
     def _unpack(self, state):
         m = self.model
