@@ -27,3 +27,13 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip("../shared is not present")
     return SHARED
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Runs the translation tests first.
+
+    Late in a full run (after ~250 tests in one process) compiling their MJX inverse dynamics
+    segfaulted inside XLA's compiler, reproducibly, while the same tests pass in a fresh
+    process; early in the run they compile like everywhere else.
+    """
+    items.sort(key=lambda item: 0 if item.fspath.basename == "test_translate.py" else 1)
