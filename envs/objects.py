@@ -265,16 +265,21 @@ def _mug_primitives() -> list[Primitive]:
 # Fitted on the aligned meshes (slices / segment-wise bounds of 200k surface samples).
 _FITTED = {
     # Fitted to the scan's convex hull (DexMV's collision for it is two convex pieces; fitted
-    # to the raw scan, with its waist, DexMV's released policy succeeded less often): per
-    # height slab a three-step staircase of boxes for the rounded cross-section, then the
-    # shoulder (two slabs), neck and cap.
+    # to the raw scan, with its waist, DexMV's released policy succeeded less often). The body
+    # (z -0.0956..0.040) is one convex octagonal prism: two axis-aligned boxes (the flat x and
+    # y sides) and four 45 deg chamfer boxes whose outer faces sit 3 mm inside the hull's
+    # diagonal support (its vertices stay a few mm outside the hull). Against the earlier
+    # two-slab 3-box staircase this raised the released policy's success from 0.86 to 0.93
+    # (mean of seeds 0/1/2, 100 episodes each; seeds 0-4: 0.90 against 0.84; chamfers at the
+    # hull's support 0.84, 2 mm inside 0.89: docs/fidelity.md). Then the shoulder (two
+    # slabs), neck and cap.
     "mustard_bottle": (
-        _box((0.0290, 0.0216, 0.0338), (-0.0001, 0.0, -0.0618)),
-        _box((0.0188, 0.0479, 0.0338), (-0.0001, 0.0, -0.0618)),
-        _box((0.0239, 0.0347, 0.0338), (-0.0001, 0.0, -0.0618)),
-        _box((0.0289, 0.0191, 0.0340), (0.0002, -0.0001, 0.0060)),
-        _box((0.0173, 0.0479, 0.0340), (0.0002, -0.0001, 0.0060)),
-        _box((0.0231, 0.0335, 0.0340), (0.0002, -0.0001, 0.0060)),
+        _box((0.02904, 0.02745, 0.0678), (0.00003, 0.00000, -0.0278), yaw=0.0),
+        _box((0.00857, 0.04793, 0.0678), (0.00003, 0.00000, -0.0278), yaw=0.0),
+        _box((0.00924, 0.01448, 0.0678), (0.01231, 0.03116, -0.0278), yaw=45.0),
+        _box((0.00924, 0.01448, 0.0678), (0.01231, -0.03116, -0.0278), yaw=-45.0),
+        _box((0.00924, 0.01448, 0.0678), (-0.01225, 0.03116, -0.0278), yaw=135.0),
+        _box((0.00924, 0.01448, 0.0678), (-0.01225, -0.03116, -0.0278), yaw=-135.0),
         _box((0.0287, 0.0212, 0.0060), (0.0004, -0.0002, 0.0460)),
         _box((0.0201, 0.0405, 0.0060), (0.0004, -0.0002, 0.0460)),
         _box((0.0282, 0.0335, 0.0060), (0.0004, -0.0002, 0.0580)),

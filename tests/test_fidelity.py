@@ -25,10 +25,9 @@ pytestmark = pytest.mark.skipif(
 EPISODES = 100
 STEPS = 100
 # Minimum success at step 100. Measured at seed 0: mug 1.00, tomato can 0.98, clamp 0.90,
-# mustard 0.88, sugar box 0.76; the bounds sit about one binomial standard error (100
-# episodes) below them. The mustard bottle is below the issue's 0.90 target (see
-# docs/fidelity.md); its bound records where it is, not the target.
-EXPECTED = {"mug": 0.95, "tomato_soup_can": 0.93, "large_clamp": 0.85, "mustard_bottle": 0.83,
+# mustard 0.93 (octagonal body fit; seeds 0-4: 0.93/0.94/0.91/0.89/0.84), sugar box 0.76;
+# the bounds sit about one binomial standard error (100 episodes) below them.
+EXPECTED = {"mug": 0.95, "tomato_soup_can": 0.93, "large_clamp": 0.85, "mustard_bottle": 0.90,
             "sugar_box": 0.70}
 
 
@@ -48,11 +47,12 @@ def test_released_policy_success(results, obj):
 
 @pytest.mark.timeout(600)
 def test_issue_targets(results):
-    """Sugar box >= 0.60 (the issue's target); the other four >= 0.90 on average.
+    """Sugar box >= 0.60 and the mustard bottle >= 0.90 (the issue's targets); the four >= 0.90 on average.
 
-    Per object the issue asks >= 0.90 for each of the four; the clamp sits at 0.90 and the
-    mustard bottle at 0.88, so only their mean is asserted at the target.
+    Per object the issue asks >= 0.90 for each of the four; the clamp sits at 0.90 (within
+    noise of it), so the four are asserted at the target on average.
     """
     assert results["sugar_box"]["success@100"] >= 0.60
+    assert results["mustard_bottle"]["success@100"] >= 0.90
     four = [results[o]["success@100"] for o in ("mug", "tomato_soup_can", "large_clamp", "mustard_bottle")]
     assert sum(four) / 4 >= 0.90, four
