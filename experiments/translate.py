@@ -15,11 +15,14 @@ while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the rob
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
 others kept off it) -> minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques
 (fingertip grip forces and the held object's weight, the terms inverse dynamics without
-constraints cannot know) -> normalised actions; object poses interpolated to 100 Hz; the
-relocate target is the hindsight goal (last object position). ``grasp.*`` settings switch the
-object-aware steps off (``grasp.stabilize=false grasp.snap=false grasp.grip_force=0
-grasp.carry_weight=false`` is the plain DexMV-style translation). Observations and rewards are the env's own,
-computed on the demo states. Demos longer than the env horizon keep their last ``horizon``
+constraints cannot know) -> normalised actions -> a PI-tracked replay in the env whose applied
+controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the
+tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actions). Object
+poses are interpolated to 100 Hz; the relocate target is the hindsight goal (last object
+position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
+grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
+DexMV-style translation). Observations and rewards are the env's own, computed on the demo
+states. Demos longer than the env horizon keep their last ``horizon``
 control steps (the grasp and carry; the hand's approach from rest is what gets cut).
 
 The summary reports the mean TSV residual (mm, unweighted mean distance between scaled human
@@ -82,7 +85,7 @@ class GraspConfig:
     clear_offset: float = 0.005
     snap_iters: int = 20
     slide_weight: float = 0.1
-    grip_force: float = 6.0
+    grip_force: float = 10.0
     carry_weight: bool = True
 
 
@@ -95,12 +98,15 @@ class TranslateConfig:
     skip_first: int = 10  # DexMV: the first frames of real captures are badly estimated
     smooth: bool = True  # low-pass filter hand and object (clean.smooth defaults) before retargeting
     grasp: GraspConfig = GraspConfig()
+    track: Any = None  # retarget.tracking.TrackConfig (filled by default_config)
 
 
 def default_config(objective: str = "vector") -> TranslateConfig:
     from retarget import config as rcfg
+    from retarget import tracking
 
-    return TranslateConfig(retarget=dataclasses.replace(rcfg.default_config(), objective=objective))
+    return TranslateConfig(retarget=dataclasses.replace(rcfg.default_config(), objective=objective),
+                           track=tracking.TrackConfig())
 
 
 # ----------------------------------------------------------------------------- human side
@@ -505,6 +511,13 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
         out_mask[i, :n] = 1.0
         if n < H:  # pad by holding the last state (masked out)
             out_q[i, n:], out_v[i, n:], out_a[i, n:] = out_q[i, n - 1], 0.0, out_a[i, n - 1]
+    if cfg.track is not None and cfg.track.enabled:
+        from retarget import tracking
+
+        mocap = np.broadcast_to(targets[:, None, :], (N, 1, 3)).astype(np.float32)
+        out_a, _, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track,
+                                                  dt=float(times[1] - times[0]))
+        clip_fraction = tinfo["clipped_action_fraction"]
     obs, rewards = demo_observations(env, out_q, out_v, targets)
     dataset = {
         "observations": obs, "actions": out_a, "rewards": rewards * out_mask, "qpos": out_q, "qvel": out_v,

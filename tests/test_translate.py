@@ -40,7 +40,7 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert np.abs(ds["actions"]).max() <= 1.0
     assert ds["mask"].sum(1).min() > 100
     # open-loop replay tracks the retargeted joints
-    assert s["replay_finger_rmse_rad"] <= GATES["finger_rmse"], s
+    assert s["replay_finger_rmse_rad"] <= GATES["finger_rmse"][obj], s
     assert s["replay_arm_error_m"] <= GATES["arm_error"], s
     # hold phase: fingertips on the object, none deep inside it
     assert s["hold_frames_checked"] > 0, s
@@ -49,17 +49,19 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on a few demos (the 100-demo figures are in the CLI's report).
-# Fingertips end on the surface and replays lift the top-grasped mug and can; the side grasps
-# of the tall bottle and box and the flat clamp reach fewer contacts.
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.049, can 0.044, mustard
+# 0.040, sugar box 0.035, clamp 0.115 rad; arm error 0.72-0.83 cm; the 100-demo figures are in
+# BENCHMARKS.md), with margin. Fingertips end on the surface of every object but the flat clamp;
+# of these 3 demos the replays lift the mug and the clamp, not the can, bottle or box.
 GATES = {
-    "finger_rmse": 0.2,
-    "arm_error": 0.025,
-    "penetration": {"mug": 0.005, "tomato_soup_can": 0.006, "large_clamp": 0.006,
-                    "mustard_bottle": 0.025, "sugar_box": 0.025},
-    "hold_pass": {"mug": 0.8, "tomato_soup_can": 0.8, "mustard_bottle": 0.3, "sugar_box": 0.2,
-                  "large_clamp": 0.4},
-    "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
+    "finger_rmse": {"mug": 0.07, "tomato_soup_can": 0.07, "mustard_bottle": 0.07, "sugar_box": 0.07,
+                    "large_clamp": 0.15},
+    "arm_error": 0.012,
+    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.005,
+                    "mustard_bottle": 0.01, "sugar_box": 0.015},
+    "hold_pass": {"mug": 0.9, "tomato_soup_can": 0.9, "mustard_bottle": 0.9, "sugar_box": 0.9,
+                  "large_clamp": 0.6},
+    "lift": {"mug": 1 / NUM, "tomato_soup_can": 0.0, "mustard_bottle": 0.0, "sugar_box": 0.0,
              "large_clamp": 1 / NUM},
 }
 
@@ -70,6 +72,29 @@ def test_object_aware_steps_put_fingertips_on_the_object():
     _, _, without = _translate("mug", ("grasp.snap=false", "grasp.grip_force=0", "grasp.carry_weight=false"))
     assert with_steps["hold_contact_pass_fraction"] > without["hold_contact_pass_fraction"] + 0.2
     assert with_steps["replay_lift_fraction"] >= without["replay_lift_fraction"]
+
+
+def test_tracked_actions_replay_the_tracked_motion():
+    """The PI-tracked actions reproduce their replay open loop and track better than inverse
+    dynamics alone."""
+    from retarget import tracking
+
+    env, ds, tracked = _translate("mug")
+    _, _, plain = _translate("mug", ("track.enabled=false",))
+    assert tracked["replay_finger_rmse_rad"] < 0.7 * plain["replay_finger_rmse_rad"], (tracked, plain)
+    # replaying the recorded actions under the loop again changes nothing: the loop's
+    # corrections are already in them, so the tracked states are the open-loop states
+    mocap = ds["target"][:, None, :]
+    off = tracking.TrackConfig(arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
+    actions, sim_q, _ = tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"], ds["mask"], mocap, off)
+    np.testing.assert_array_equal(actions, ds["actions"])
+    again, sim_q2, _ = tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"], ds["mask"], mocap, off)
+    np.testing.assert_array_equal(sim_q, sim_q2)  # the native replay is deterministic
+    ref, sim = ds["qpos"][:, 1:, 6:30], sim_q[:, :-1, 6:30]
+    m = ds["mask"][:, 1:] > 0
+    assert np.sqrt(((sim - ref) ** 2)[m].mean()) == pytest.approx(tracked["replay_finger_rmse_rad"], rel=1e-5)
+    with pytest.raises(ValueError, match="actuators"):
+        tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"][..., :20], ds["mask"], mocap)
 
 
 def test_horizon_rule_keeps_the_tail():

@@ -53,6 +53,14 @@ TASK_OBJECTS: dict[str, tuple[str, ...]] = {
 R_PALM_DOWN = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 # Side ("handshake") grasp as in DexMV's real relocate demo: fingers +y, palm facing -x, thumb up.
 R_SIDE = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+# The side grasp the generator uses: the handshake turned palm-down and forward (rotation vector
+# (33, -102.5, 29) deg in the world frame). The Adroit arm's rotation joints (+-0.75 rad each)
+# cannot reach a handshake: retargeted, it holds ARRz at its limit in 87 % of the frames and
+# the wrist joints at theirs, so the robot hand's grasp differs from the human one. This is the
+# hand frame (wrist, index/middle/ring MCP) of DexMV's released mustard-bottle policy when it
+# has lifted the bottle, averaged over 16 episodes; retargeted, it keeps every arm joint
+# inside its range.
+R_SIDE_TILT_DEG = (33.0, -102.5, 29.0)
 
 # Angles [20] (hand_model.ANGLE_NAMES order).
 _RELAXED = np.array([0.1, 0.3, 0.2, 0.2] + [0.25, 0.0, 0.35, 0.2] * 4)
@@ -447,6 +455,14 @@ def _start_pose(key, cfg: SynthConfig) -> jax.Array:
     return rotations.se3(R, p)
 
 
+def _rotvec_deg(rotvec) -> np.ndarray:
+    """``[3, 3]`` rotation of a rotation vector given in degrees (host-side)."""
+    v = np.radians(np.asarray(rotvec, np.float64))
+    angle = np.linalg.norm(v)
+    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]]) / max(angle, 1e-12)
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
+
+
 def _grasp_rotation(key, side: jax.Array) -> jax.Array:
     """Wrist rotation of the grasp: side (handshake) where ``side`` is 1, top where it is 0."""
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
@@ -456,7 +472,7 @@ def _grasp_rotation(key, side: jax.Array) -> jax.Array:
         rotations.rot_z(_u(k1, -0.3, 0.0))
         @ rotations.rot_x(_u(k2, -0.15, 0.05))
         @ rotations.rot_y(_u(k3, -0.3, -0.05))
-        @ jnp.asarray(R_SIDE, jnp.float32)
+        @ jnp.asarray(_rotvec_deg(R_SIDE_TILT_DEG) @ R_SIDE, jnp.float32)
     )
     # Top: palm down, fingers about level over the object.
     top_R = (
@@ -493,12 +509,13 @@ def _grasp(key, obj: ObjectParams, obj0, bone_lengths, cfg, aim_offset=None):
     pre_angles = hand_model.clip_angles(jnp.asarray(_PRESHAPE, jnp.float32) + jitter)
     grasp = place_palm(obj, obj0, R, aim, point, pre_angles, bone_lengths, cfg)
     pre_angles, closed, tip_clear = close_grasp(obj, obj0, grasp, pre_angles, bone_lengths, cfg)
-    # Pre-grasp: backed off toward the body (-y), away from the object and up.
-    back = (
-        jnp.array([0.0, -1.0, 0.0]) * _u(k_back, 0.06, 0.1)
-        + 0.04 * grasp[:3, 1]
-        + jnp.array([0.0, 0.0, 0.03])
-    )
+    # Pre-grasp: backed off toward the body (-y), away from the object and up. The tilted side
+    # grasp's fingers point forward (+y), so backing off toward the body would sweep them
+    # through the object on the approach: it comes in along the palm normal instead.
+    d_back = _u(k_back, 0.06, 0.1)
+    top_back = jnp.array([0.0, -1.0, 0.0]) * d_back + 0.04 * grasp[:3, 1]
+    side_back = (d_back + 0.02) * grasp[:3, 1] + jnp.array([0.0, -0.02, 0.0])
+    back = jnp.where(side, side_back, top_back) + jnp.array([0.0, 0.0, 0.03])
     pre = _translate(grasp, back)
     return pre, grasp, pre_angles, closed, tip_clear
 
