@@ -561,19 +561,10 @@ def demo_observations(env, qpos: np.ndarray, qvel: np.ndarray, targets: np.ndarr
 
 def replay_report(env, dataset: dict) -> dict:
     """Open-loop replay of the estimated actions from each demo's first state."""
+    from retarget import tracking
+
     q, a, mask, target = (dataset[k] for k in ("qpos", "actions", "mask", "target"))
-
-    @jax.jit
-    def replay(q0, v0, target, actions):
-        state = env.reset_to(jax.random.PRNGKey(0), q0, v0, target[None])
-
-        def body(state, act):
-            state = env.step(state, act)
-            return state, state.physics.qpos
-
-        return jax.lax.scan(body, state, actions)[1]
-
-    sim_q = np.asarray(jax.vmap(replay)(q[:, 0], dataset["qvel"][:, 0], target, a))
+    sim_q = tracking.replay(env, q, dataset["qvel"], a, mask, target[:, None, :])
     # sim_q[t] is the state after action t: compare with the demo state t + 1
     ref, sim, m = q[:, 1:], sim_q[:, :-1], mask[:, 1:] > 0
     finger = np.sqrt(((sim[..., 6:30] - ref[..., 6:30]) ** 2)[m].mean())

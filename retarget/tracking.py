@@ -92,9 +92,10 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
     kp, ki = (jnp.asarray(g) for g in _gains(cfg, nu))
     ref_next = np.concatenate([qpos[:, 1:, :nu], qpos[:, -1:, :nu]], 1)
     step_mask = np.concatenate([mask[:, 1:], np.zeros_like(mask[:, :1])], 1)
-    sim_q, applied = _tracked_replay(env, kp, ki, half, float(dt), float(cfg.integral_limit))(
+    sim_q, applied = _tracked_replay(env)(
         jnp.asarray(qpos[:, 0]), jnp.asarray(qvel[:, 0]), jnp.asarray(mocap_pos), jnp.asarray(actions),
-        jnp.asarray(ref_next), jnp.asarray(step_mask))
+        jnp.asarray(ref_next), jnp.asarray(step_mask), kp, ki, half, jnp.float32(dt),
+        jnp.float32(cfg.integral_limit))
     applied = np.asarray(applied)
     valid = mask > 0
     at_bound = (np.abs(applied) >= 1.0 - 1e-6) & valid[..., None]
@@ -102,10 +103,28 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
     return applied, np.asarray(sim_q), info
 
 
-def _tracked_replay(env, kp, ki, half, dt: float, ilim: float):
-    nu = kp.shape[0]
+def replay(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: np.ndarray,
+           mocap_pos: np.ndarray) -> np.ndarray:
+    """Open-loop replay of ``actions [N, H, nu]`` from each demo's first state (no correction).
 
-    def one(q0, v0, mocap, actions, ref_next, step_mask):
+    Returns:
+      ``[N, H, nq]``: the state after each action (the same program as :func:`track_actions`,
+      with zero gains).
+    """
+    off = TrackConfig(arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
+    return track_actions(env, qpos, qvel, actions, mask, mocap_pos, off)[1]
+
+
+_REPLAYS: dict = {}
+
+
+def _tracked_replay(env):
+    """The env's jitted, vmapped tracked replay (one per env, so the gains do not recompile it)."""
+    key = id(env)
+    if key in _REPLAYS and _REPLAYS[key][0] is env:
+        return _REPLAYS[key][1]
+
+    def one(q0, v0, mocap, actions, ref_next, step_mask, kp, ki, half, dt, ilim):
         state = env.reset_to(jax.random.PRNGKey(0), q0, v0, mocap)
 
         def body(carry, x):
@@ -117,7 +136,10 @@ def _tracked_replay(env, kp, ki, half, dt: float, ilim: float):
             state = env.step(state, act)
             return (state, integ), (state.physics.qpos, act)
 
+        nu = kp.shape[0]
         _, out = jax.lax.scan(body, (state, jnp.zeros(nu)), (actions, ref_next, step_mask))
         return out
 
-    return jax.jit(jax.vmap(one))
+    fn = jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, None)))
+    _REPLAYS[key] = (env, fn)
+    return fn

@@ -75,26 +75,22 @@ def test_object_aware_steps_put_fingertips_on_the_object():
 
 
 def test_tracked_actions_replay_the_tracked_motion():
-    """The PI-tracked actions reproduce their replay open loop and track better than inverse
-    dynamics alone."""
+    """The PI-tracked actions reproduce the tracked motion open loop and track better than
+    inverse dynamics alone."""
     from retarget import tracking
 
-    env, ds, tracked = _translate("mug")
-    _, _, plain = _translate("mug", ("track.enabled=false",))
+    env, _, tracked = _translate("mug")
+    _, plain_ds, plain = _translate("mug", ("track.enabled=false",))
     assert tracked["replay_finger_rmse_rad"] < 0.7 * plain["replay_finger_rmse_rad"], (tracked, plain)
-    # replaying the recorded actions under the loop again changes nothing: the loop's
-    # corrections are already in them, so the tracked states are the open-loop states
-    mocap = ds["target"][:, None, :]
-    off = tracking.TrackConfig(arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
-    actions, sim_q, _ = tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"], ds["mask"], mocap, off)
-    np.testing.assert_array_equal(actions, ds["actions"])
-    again, sim_q2, _ = tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"], ds["mask"], mocap, off)
-    np.testing.assert_array_equal(sim_q, sim_q2)  # the native replay is deterministic
-    ref, sim = ds["qpos"][:, 1:, 6:30], sim_q[:, :-1, 6:30]
-    m = ds["mask"][:, 1:] > 0
-    assert np.sqrt(((sim - ref) ** 2)[m].mean()) == pytest.approx(tracked["replay_finger_rmse_rad"], rel=1e-5)
+    q, v, a, mask = (plain_ds[k] for k in ("qpos", "qvel", "actions", "mask"))
+    mocap = plain_ds["target"][:, None, :]
+    actions, tracked_q, info = tracking.track_actions(env, q, v, a, mask, mocap)
+    assert np.abs(actions).max() <= 1.0 and 0.0 <= info["clipped_action_fraction"] < 0.5
+    assert np.abs(actions - a).max() > 1e-3  # the loop did correct them
+    # the simulator is deterministic: the recorded actions replayed open loop give the tracked states
+    np.testing.assert_array_equal(tracking.replay(env, q, v, actions, mask, mocap), tracked_q)
     with pytest.raises(ValueError, match="actuators"):
-        tracking.track_actions(env, ds["qpos"], ds["qvel"], ds["actions"][..., :20], ds["mask"], mocap)
+        tracking.track_actions(env, q, v, a[..., :20], mask, mocap)
 
 
 def test_horizon_rule_keeps_the_tail():
