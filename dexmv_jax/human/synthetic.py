@@ -159,7 +159,7 @@ class ObjectParams:
       half_extents: ``[3]`` primitive half sizes (see ``objects.GraspShape``).
       rounding: ``[]`` box edge radius.
       center: ``[3]`` primitive offset in the object frame.
-      side_grasp: ``[]`` 1 for a side (handshake) grasp, 0 for a top grasp.
+      side_grasp: ``[]`` 1 for a side grasp (``R_SIDE_TILT_DEG``), 0 for a top grasp.
     """
 
     size: jax.Array
@@ -464,7 +464,7 @@ def _rotvec_deg(rotvec) -> np.ndarray:
 
 
 def _grasp_rotation(key, side: jax.Array) -> jax.Array:
-    """Wrist rotation of the grasp: side (handshake) where ``side`` is 1, top where it is 0."""
+    """Wrist rotation of the grasp: side (the tilted handshake) where ``side`` is 1, top where it is 0."""
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
     # Side: approach azimuth (fingers turned away from the object, not into it), palm tilted a
     # little toward the table, fingers slightly down.
