@@ -27,7 +27,8 @@ def main(argv: list[str]) -> int:
     width = max(len(r[0]) for r in rows)
     print("\n" + "\n".join(f"{name:<{width}}  {status:<18} {secs:7.1f} s" for name, status, secs in rows))
     failed = [r[0] for r in rows if r[1] != "passed"]
-    print(f"{len(rows) - len(failed)} of {len(rows)} test files passed" + (f"; failed: {', '.join(failed)}" if failed else ""))
+    summary = f"{len(rows) - len(failed)} of {len(rows)} test files passed"
+    print(summary + (f"; failed: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
 
 
