@@ -514,8 +514,8 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     if cfg.track is not None and cfg.track.enabled:
         from retarget import tracking
 
-        mocap = np.broadcast_to(targets[:, None, :], (N, 1, 3)).astype(np.float32)
-        out_a, _, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track,
+        out_a, _, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask,
+                                                  targets[:, None, :].astype(np.float32), cfg.track,
                                                   dt=float(times[1] - times[0]))
         clip_fraction = tinfo["clipped_action_fraction"]
     obs, rewards = demo_observations(env, out_q, out_v, targets)

@@ -20,6 +20,7 @@ runs at the engine's speed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -115,14 +116,9 @@ def replay(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: n
     return track_actions(env, qpos, qvel, actions, mask, mocap_pos, off)[1]
 
 
-_REPLAYS: dict = {}
-
-
+@functools.lru_cache(maxsize=8)
 def _tracked_replay(env):
     """The env's jitted, vmapped tracked replay (one per env, so the gains do not recompile it)."""
-    key = id(env)
-    if key in _REPLAYS and _REPLAYS[key][0] is env:
-        return _REPLAYS[key][1]
 
     def one(q0, v0, mocap, actions, ref_next, step_mask, kp, ki, half, dt, ilim):
         state = env.reset_to(jax.random.PRNGKey(0), q0, v0, mocap)
@@ -140,6 +136,4 @@ def _tracked_replay(env):
         _, out = jax.lax.scan(body, (state, jnp.zeros(nu)), (actions, ref_next, step_mask))
         return out
 
-    fn = jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, None)))
-    _REPLAYS[key] = (env, fn)
-    return fn
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, None)))

@@ -455,14 +455,6 @@ def _start_pose(key, cfg: SynthConfig) -> jax.Array:
     return rotations.se3(R, p)
 
 
-def _rotvec_deg(rotvec) -> np.ndarray:
-    """``[3, 3]`` rotation of a rotation vector given in degrees (host-side)."""
-    v = np.radians(np.asarray(rotvec, np.float64))
-    angle = np.linalg.norm(v)
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]]) / max(angle, 1e-12)
-    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
-
-
 def _grasp_rotation(key, side: jax.Array) -> jax.Array:
     """Wrist rotation of the grasp: side (the tilted handshake) where ``side`` is 1, top where it is 0."""
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
@@ -472,7 +464,8 @@ def _grasp_rotation(key, side: jax.Array) -> jax.Array:
         rotations.rot_z(_u(k1, -0.3, 0.0))
         @ rotations.rot_x(_u(k2, -0.15, 0.05))
         @ rotations.rot_y(_u(k3, -0.3, -0.05))
-        @ jnp.asarray(_rotvec_deg(R_SIDE_TILT_DEG) @ R_SIDE, jnp.float32)
+        @ rotations.axis_angle_to_mat(jnp.radians(jnp.asarray(R_SIDE_TILT_DEG, jnp.float32)))
+        @ jnp.asarray(R_SIDE, jnp.float32)
     )
     # Top: palm down, fingers about level over the object.
     top_R = (
