@@ -443,6 +443,16 @@ def _dur(key, lo, hi, speed):
     return _u(key, lo, hi) / speed
 
 
+# Seconds (low, high) of the phases every task starts with: idle, reach + pre-shape, approach,
+# close, lift.
+_GRASP_PHASES = ((0.2, 0.5), (0.8, 1.2), (0.4, 0.6), (0.3, 0.5), (0.4, 0.7))
+
+
+def _grasp_durations(keys, speed) -> list:
+    """Durations of :data:`_GRASP_PHASES`, one key each (``keys [5]``)."""
+    return [_dur(k, lo, hi, speed) for k, (lo, hi) in zip(keys, _GRASP_PHASES)]
+
+
 # ---------------------------------------------------------------------------------------------
 # Task scripts (unbatched: one key -> one demo)
 # ---------------------------------------------------------------------------------------------
@@ -529,12 +539,7 @@ def _relocate_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     angles = jnp.stack([relaxed, relaxed, pre_a, pre_a, closed, closed, closed, closed])
     sp = cfg.speed
     durations = jnp.stack(
-        [
-            _dur(ks[8], 0.2, 0.5, sp),  # idle
-            _dur(ks[9], 0.8, 1.2, sp),  # reach + pre-shape
-            _dur(ks[10], 0.4, 0.6, sp),  # approach
-            _dur(ks[11], 0.3, 0.5, sp),  # close
-            _dur(ks[12], 0.4, 0.7, sp),  # lift
+        _grasp_durations(ks[8:13], sp) + [
             _dur(ks[13], 0.9, 1.4, sp),  # carry
             _dur(ks[14], 0.3, 0.6, sp),  # hold
         ]
@@ -572,13 +577,8 @@ def _pour_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     angles = jnp.stack([relaxed, relaxed, pre_a, pre_a, closed, closed, closed, closed, closed])
     sp = cfg.speed
     durations = jnp.stack(
-        [
-            _dur(ks[7], 0.2, 0.5, sp),
-            _dur(ks[8], 0.8, 1.2, sp),
-            _dur(ks[9], 0.4, 0.6, sp),
-            _dur(ks[10], 0.3, 0.5, sp),
-            _dur(ks[11], 0.4, 0.7, sp),
-            _dur(ks[12], 0.9, 1.3, sp),
+        _grasp_durations(ks[7:12], sp) + [
+            _dur(ks[12], 0.9, 1.3, sp),  # carry
             _dur(ks[13], 0.8, 1.2, sp),  # tilt
             _dur(ks[14], 0.4, 0.8, sp),  # pour
         ]
@@ -615,12 +615,7 @@ def _place_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     angles = jnp.stack([relaxed, relaxed, pre_a, pre_a, closed, closed, closed, closed, pre_a, pre_a])
     sp = cfg.speed
     durations = jnp.stack(
-        [
-            _dur(ks[9], 0.2, 0.5, sp),
-            _dur(ks[10], 0.8, 1.2, sp),
-            _dur(ks[11], 0.4, 0.6, sp),
-            _dur(ks[12], 0.3, 0.5, sp),
-            _dur(ks[13], 0.4, 0.7, sp),
+        _grasp_durations(ks[9:14], sp) + [
             _dur(ks[14], 1.0, 1.4, sp),  # carry + turn upright
             _dur(ks[15], 0.6, 0.9, sp),  # lower into the mug
             _dur(ks[16], 0.3, 0.5, sp),  # release
