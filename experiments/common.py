@@ -81,7 +81,8 @@ def preset_overrides(preset: str, algo: str) -> list[str]:
       SOIL 0.01 / 0.99 from DexMV's example configs).
     * ``cpu``: one DAPG seed on relocate-mug on a 2-core CPU in about 20 minutes: 50
       trajectories per iteration, 300 iterations, evaluation every 10 (6M env steps; an
-      estimate from the ~5,600 env steps/s including updates measured by bench_train).
+      estimate from the ~5,600 env steps/s including updates measured by bench_train); DAPG
+      starts from BC pre-training on the demos.
     * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
     """
     if preset not in PRESETS:
@@ -99,6 +100,10 @@ def preset_overrides(preset: str, algo: str) -> list[str]:
                   "train.eval_episodes=2", "run.chunk_iters=1", "run.eval_episodes=4",
                   "demos.num=4", "env.horizon=50"],
     }[preset]
+    if algo == "dapg" and preset == "cpu":
+        # 1/27 of the paper's samples: start from the BC policy (DAPG's own default, Rajeswaran
+        # et al. 2018; DexMV's example config turns it off for its 2000 x 200-trajectory runs)
+        common += ["train.dapg.bc_init=true"]
     if algo == "soil" and preset == "smoke":
         common += ["train.soil.steps=20", "train.soil.buffer_size=10000"]
     if algo == "soil" and preset == "cpu":

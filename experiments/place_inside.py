@@ -1,9 +1,9 @@
 """Place inside: ``python -m experiments.place_inside [--algo ...] [--preset cpu] [key=value ...]``.
 
 The same options, presets, run directory and resume behaviour as ``experiments.relocate``
-(``runs/place_inside-<algo>-<preset>/``). Demos: a robot-demo ``.npz`` via ``--demos FILE``; the
-synthetic human-demo route translates relocate demos only so far, so the demo-based algorithms
-need ``--demos`` here, while ``--algo trpo`` needs none.
+(``runs/place_inside-<algo>-<preset>/``). Demos: synthetic human demos translated with the task's
+rules by default (``experiments.translate.TASK_RULES``: frame alignment, hindsight site, release),
+or a robot-demo ``.npz`` via ``--demos FILE`` (``python -m experiments.translate --task place_inside``).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ the table frame; gaps filled, hand and object low-pass filtered) -> object-aware
 stabilisation (the object rests at one pose until it is picked up, the hand is rigid on it
 while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the robot hand is
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
-others kept off it) -> minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques
+others kept off it, and the palm and phalanges pushed out of the object and the table) -> minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques
 (fingertip grip forces and the held object's weight, the terms inverse dynamics without
 constraints cannot know) -> normalised actions -> a PI-tracked replay in the env whose applied
 controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the
@@ -22,7 +22,14 @@ poses are interpolated to 100 Hz; the relocate target is the hindsight goal (las
 position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
 DexMV-style translation). Observations and rewards are the env's own, computed on the demo
-states. Demos longer than the env horizon keep their last ``horizon``
+states.
+
+Tasks (:data:`TASK_RULES`): relocate (any of the five objects; target = hindsight goal), pour
+(the mug; the demo is shifted so that the mug ends above the env's tank, the pouring site is
+the mug's last position, and the water, which video does not see, starts in the mug and
+follows the tracked replay's physics) and place inside (the banana; shifted so that it ends
+over the static mug; the hold ends when the banana comes to rest, so the grasp terms fade out
+at the release). Demos longer than the env horizon keep their last ``horizon``
 control steps (the grasp and carry; the hand's approach from rest is what gets cut).
 
 The summary reports the mean TSV residual (mm, unweighted mean distance between scaled human
@@ -67,6 +74,11 @@ class GraspConfig:
         Adroit's tip sites sit on the distal capsules' axes, 7 mm (thumb 9 mm) inside the pad,
         so 7 mm is pad contact.
       clear_offset: smallest signed distance of the other fingertips (m).
+      clear_hand: also push every other hand geom (palm, phalanges) out of the object and the
+        table, using MuJoCo's own collision detection on the env's geoms: a reference pose
+        that penetrates cannot be reached by the simulated hand, so it would only show up as
+        tracking error and as contact forces the actions did not plan for.
+      penetration_tol: penetration (m) a hand geom may keep with ``clear_hand``.
       snap_iters: Gauss-Newton iterations of the snap.
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
         squared fingertip distances; the hand joints get 1e-4 per rad^2).
@@ -83,10 +95,70 @@ class GraspConfig:
     min_contacts: int = 3
     tip_offset: float = 0.007
     clear_offset: float = 0.005
+    clear_hand: bool = True
+    penetration_tol: float = 0.001
     snap_iters: int = 20
     slide_weight: float = 0.1
     grip_force: float = 10.0
     carry_weight: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskRules:
+    """What the translation needs to know of a task.
+
+    Attributes:
+      objects: the human-demo objects of the task (the first is the default).
+      object_joint, object_body: the manipulated object's free joint and body in the env.
+      release: the hand lets go of the object before the end (place): the held weights fall
+        back to 0 once the object has come to rest at its final pose.
+      align: frame alignment of the demo: ``None`` (the demo is in the env's table frame), or
+        a horizontal shift that puts the object's last position onto the env's pouring site
+        (``"site"``, DexMV's pour: it moves the tank to the demo instead; here the tank is
+        part of the model) or onto the static mug (``"mug"``, place inside).
+      target: the episode's mocap marker: ``"last_object"`` (the hindsight goal: relocate's
+        target, pour's pouring site) or ``"env"`` (the env's own: the place mug is fixed).
+      synth_speed: pace of the synthetic demos (1 = human-like). Pour and place run at 2.5x so
+        that the whole task (about 4-7 s at a human pace) fits DexMV's 200-step horizon.
+    """
+
+    objects: tuple[str, ...]
+    object_joint: str
+    object_body: str
+    release: bool = False
+    align: str | None = None
+    target: str = "last_object"
+    synth_speed: float = 1.0
+
+    def env_name(self, task: str, obj: str) -> str:
+        return f"{task}-{obj}" if task == "relocate" else task
+
+
+def _relocate_objects() -> tuple[str, ...]:
+    from envs import RELOCATE_OBJECTS
+
+    return tuple(RELOCATE_OBJECTS)
+
+
+TASK_RULES = {
+    "relocate": TaskRules(_relocate_objects(), "object_joint", "object"),
+    "pour": TaskRules(("mug",), "mug_joint", "mug", align="site", synth_speed=1.6),
+    "place_inside": TaskRules(("banana",), "banana_joint", "banana", release=True, align="mug",
+                              target="env", synth_speed=1.6),
+}
+
+
+def task_rules(task: str, obj: str | None = None) -> tuple[TaskRules, str]:
+    """``(rules, object)`` of a task; ``obj`` None or empty picks the task's object."""
+    if task not in TASK_RULES:
+        raise ValueError(f"unknown task {task!r}; valid: {sorted(TASK_RULES)}")
+    rules = TASK_RULES[task]
+    if not obj and len(rules.objects) > 1:
+        raise ValueError(f"{task} needs an object: one of {list(rules.objects)}")
+    obj = obj or rules.objects[0]
+    if obj not in rules.objects:
+        raise ValueError(f"{task} demos use one of {list(rules.objects)}, got object {obj!r}")
+    return rules, obj
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +171,7 @@ class TranslateConfig:
     smooth: bool = True  # low-pass filter hand and object (clean.smooth defaults) before retargeting
     grasp: GraspConfig = GraspConfig()
     track: Any = None  # retarget.tracking.TrackConfig (filled by default_config)
+    synth_speed: float = 0.0  # pace of synthetic demos; 0 = the task's (TaskRules.synth_speed)
 
 
 def default_config(objective: str = "vector") -> TranslateConfig:
@@ -112,12 +185,14 @@ def default_config(objective: str = "vector") -> TranslateConfig:
 # ----------------------------------------------------------------------------- human side
 
 
-def human_demos(task: str, obj: str, source: str, num: int, noise: str, seed: int):
+def human_demos(task: str, obj: str, source: str, num: int, noise: str, seed: int, speed: float = 1.0):
     """``HumanDemo`` batch in the table frame from the generator or a DexMV directory."""
     from dexmv_jax import human
+    from dexmv_jax.human import synthetic
 
     if source == "synthetic":
-        return human.generate(task, obj, num, jax.random.PRNGKey(seed), noise=noise)
+        cfg = dataclasses.replace(synthetic.default_config(), speed=speed)
+        return human.generate(task, obj, num, jax.random.PRNGKey(seed), noise=noise, cfg=cfg)
     path = Path(source)
     if not path.is_dir():
         raise FileNotFoundError(
@@ -144,12 +219,15 @@ def _interp_object(object_pose: np.ndarray, fps: float, t: np.ndarray) -> np.nda
 # ----------------------------------------------------------------------------- object-aware steps
 
 
-def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ramp: int) -> np.ndarray:
+def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ramp: int,
+                 release: bool = False) -> np.ndarray:
     """``[N, T]`` in [0, 1]: 1 while the object is held, ramping up over ``ramp`` frames before.
 
     The object counts as held from the first frame where it has moved more than ``threshold``
-    from its start (mean of the first 3 valid frames) to the end of the demo; relocate never
-    lets go.
+    from its start (mean of the first 3 valid frames) to the end of the demo (relocate and
+    pour never let go). With ``release`` the hold ends where the object comes to rest for good
+    (every later frame within ``threshold`` of its last position), ramping down over the
+    ``ramp`` frames after.
     """
     N, T = mask.shape
     w = np.zeros((N, T), np.float32)
@@ -165,40 +243,60 @@ def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ra
         for k in range(1, ramp + 1):
             if on - k >= 0:
                 w[i, on - k] = 1.0 - k / (ramp + 1)
+        if release:
+            away = valid[np.linalg.norm(p[valid] - p[valid[-1]], axis=-1) > threshold]
+            off = int(away[-1]) + 1 if away.size else on
+            off = max(off, on + 1)
+            w[i, off:] = 0.0
+            for k in range(ramp):
+                if off + k < T:
+                    w[i, off + k] = 1.0 - (k + 1) / (ramp + 1)
         w[i] *= mask[i] > 0
     return w
 
 
-def rest_object(object_pose: np.ndarray, held: np.ndarray) -> np.ndarray:
+def rest_object(object_pose: np.ndarray, held: np.ndarray, mask: np.ndarray | None = None,
+                release: bool = False) -> np.ndarray:
     """Object poses ``[N, T, 4, 4]`` with one rest pose before the object is picked up.
 
     Until the hold, the object stands still: its measured poses are replaced by their mean
     (rotation re-orthonormalised), so the noise does not make it jitter or hover on the table;
     over the ramp frames the pose blends into the measured one (positions linearly, rotation
-    switching halfway).
+    switching halfway). With ``release`` the valid frames after the hold (``mask [N, T]``) rest
+    at their mean pose the same way.
     """
     out = object_pose.copy()
-    for i in range(object_pose.shape[0]):
-        before = np.flatnonzero(held[i] <= 0)
-        on = np.flatnonzero(held[i] > 0)
-        if before.size == 0:
-            continue
-        first = on[0] if on.size else object_pose.shape[1]
-        before = before[before < first]
-        if before.size == 0:
-            continue
-        u, _, vt = np.linalg.svd(object_pose[i, before, :3, :3].mean(0))
+    T = object_pose.shape[1]
+    valid = np.ones(held.shape, bool) if mask is None else mask > 0
+
+    def mean_pose(i, frames):
+        u, _, vt = np.linalg.svd(object_pose[i, frames, :3, :3].mean(0))
         rest = np.eye(4, dtype=object_pose.dtype)
         rest[:3, :3] = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-        rest[:3, 3] = object_pose[i, before, :3, 3].mean(0)
-        out[i, :first] = rest
-        for t in on:
-            w = held[i, t]
-            if w >= 1.0:
-                break
-            out[i, t, :3, 3] = (1.0 - w) * rest[:3, 3] + w * object_pose[i, t, :3, 3]
-            if w < 0.5:
-                out[i, t, :3, :3] = rest[:3, :3]
+        rest[:3, 3] = object_pose[i, frames, :3, 3].mean(0)
+        return rest
+
+    for i in range(object_pose.shape[0]):
+        on = np.flatnonzero(held[i] > 0)
+        if on.size == 0:
+            continue
+        full = np.flatnonzero(held[i] >= 1.0)
+        first_full = full[0] if full.size else on[-1] + 1
+        last_full = full[-1] if full.size else on[0] - 1
+        segments = [(np.arange(on[0]), on[on < first_full])]
+        if release:
+            after = np.arange(on[-1] + 1, T)
+            segments.append((after[valid[i, after]], on[on > last_full]))
+        for frames, ramp in segments:
+            if frames.size == 0:
+                continue
+            rest = mean_pose(i, frames)
+            out[i, frames] = rest
+            for t in ramp:
+                w = held[i, t]
+                out[i, t, :3, 3] = (1.0 - w) * rest[:3, 3] + w * object_pose[i, t, :3, 3]
+                if w < 0.5:
+                    out[i, t, :3, :3] = rest[:3, :3]
     return out
 
 
@@ -270,16 +368,16 @@ def grasp_contacts(m, kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     return out
 
 
-def _set_object(m, d, pose: np.ndarray) -> None:
+def _set_object(m, d, pose: np.ndarray, joint: str) -> None:
     from scipy.spatial.transform import Rotation
 
-    adr = m.jnt_qposadr[m.joint("object_joint").id]
+    adr = m.jnt_qposadr[m.joint(joint).id]
     d.qpos[adr:adr + 3] = pose[:3, 3]
     d.qpos[adr + 3:adr + 7] = Rotation.from_matrix(pose[:3, :3]).as_quat()[[3, 0, 1, 2]]
 
 
 def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, contacts: np.ndarray,
-                    prims, cfg) -> np.ndarray:
+                    prims, cfg, object_joint: str = "object_joint") -> np.ndarray:
     """Moves the robot fingertips in contact onto the held object's surface.
 
     The robot hand is larger than the human one, so matching the scaled human vectors leaves its
@@ -312,11 +410,38 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     d = mujoco.MjData(m)
     jac = np.zeros((3, m.nv))
     out = q.copy()
+    robot_root = m.body_rootid[m.jnt_bodyid[0]]
+    robot_geom = m.body_rootid[m.geom_bodyid] == robot_root
+    tip_bodies = {m.site_bodyid[s] for s in sites}
+
+    def hand_contacts():
+        """Penetrating contacts of hand geoms (not the fingertips' own distal geoms, whose
+        targets are set above) with anything else: ``(depth residual [K], d dist/d qvel [K, nv])``."""
+        if not gc.clear_hand:
+            return np.zeros(0), np.zeros((0, m.nv))
+        mujoco.mj_collision(m, d)
+        res, rows = [], []
+        for c in d.contact[:d.ncon]:
+            hand1, hand2 = robot_geom[c.geom1], robot_geom[c.geom2]
+            if hand1 == hand2 or c.dist >= -gc.penetration_tol:
+                continue
+            g = c.geom1 if hand1 else c.geom2
+            b = m.geom_bodyid[g]
+            if b in tip_bodies:
+                continue
+            mujoco.mj_jac(m, d, jac, None, c.pos, b)
+            # the normal points from geom1 to geom2: moving geom1 along it closes the gap
+            sign = -1.0 if hand1 else 1.0
+            res.append(c.dist + gc.penetration_tol)
+            rows.append(sign * (c.frame[:3] @ jac))
+        if not res:
+            return np.zeros(0), np.zeros((0, m.nv))
+        return np.asarray(res), np.stack(rows)
 
     def solve(qt, pose, want_contact, move):
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
-        _set_object(m, d, pose)
+        _set_object(m, d, pose, object_joint)
         z = np.asarray(space.from_q(qt), np.float64)
         z0 = z.copy()
         reg = np.where(hand_vars, 1e-4, gc.slide_weight)
@@ -328,37 +453,42 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             tips = np.stack([d.site_xpos[s] for s in sites])
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
             r = np.where(want_contact, sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
-            return r, n @ R.T, r @ r + np.sum(reg * (z - z0) ** 2)
+            rc, jc = hand_contacts()
+            rows = [n_world_f @ _site_jac(s) for n_world_f, s in zip(n @ R.T, sites)]
+            J = np.concatenate([np.stack(rows), jc[:, :30]]) @ E
+            r = np.concatenate([r, rc])
+            return r, J, r @ r + np.sum(reg * (z - z0) ** 2)
 
-        r, n_world, cost = residual(z)
+        def _site_jac(s):
+            mujoco.mj_jacSite(m, d, jac, None, s)
+            return jac[:, :30]
+
+        r, J, cost = residual(z)
         if not want_contact.any() and not (r < 0).any():
             return qt
         lam = 1e-4
         for _ in range(gc.snap_iters):  # Levenberg-Marquardt: accepted steps only
-            rows = []
-            for f, s in enumerate(sites):
-                mujoco.mj_jacSite(m, d, jac, None, s)
-                rows.append(n_world[f] @ jac[:, :30] @ E)
-            J = np.stack(rows) * move[None]
+            J = J * move[None]
             H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~move)
             dz = -np.linalg.solve(H + lam * np.diag(np.diag(H)), J.T @ r + reg * (z - z0))
             z_new = np.clip(z + np.where(move, dz, 0.0), lower, upper)
-            r_new, n_new, cost_new = residual(z_new)
+            r_new, J_new, cost_new = residual(z_new)
             if cost_new < cost:
-                z, r, n_world, cost, lam = z_new, r_new, n_new, cost_new, lam * 0.3
+                z, r, J, cost, lam = z_new, r_new, J_new, cost_new, lam * 0.3
             else:
-                residual(z)  # restore the data at z for the Jacobians
                 lam *= 10.0
         return np.asarray(space.to_q(z))
 
     no_contact = np.zeros(5, bool)
+    # the palm can only be cleared by moving the whole hand
+    pre_vars = moving if gc.clear_hand else hand_vars
     for i in range(q.shape[0]):
         # before the hold: fingertips that would poke into the resting object are pulled back
         # (the robot's longer fingers reach past the human ones during the approach)
         before = np.flatnonzero((held[i] < 1.0))
         fix = np.zeros_like(q[i])
         for t in before:
-            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, hand_vars) - q[i, t]
+            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, pre_vars) - q[i, t]
         if before.size:
             k = np.ones(5) / 5.0  # the corrections are smoothed so they add no jerk
             fix = np.stack([np.convolve(fix[:, j], k, mode="same") for j in range(fix.shape[1])], -1)
@@ -375,7 +505,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     return out
 
 
-def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, prims, gc) -> np.ndarray:
+def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, prims, gc,
+                 object_body: str = "object") -> np.ndarray:
     """Control offsets ``[N, M, nu]`` for the contact forces of the held object.
 
     Inverse dynamics without constraint forces gives the motion, not the grasp: a held
@@ -390,7 +521,7 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
 
     sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
     palm = m.body("palm").id
-    obj = m.body("object").id
+    obj = m.body(object_body).id
     weight = float(m.body_subtreemass[obj]) * -float(m.opt.gravity[2])
     gain = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
     dof = np.asarray([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
@@ -432,38 +563,64 @@ def _normalize(m, ctrl: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, floa
 # ----------------------------------------------------------------------------- translation
 
 
-def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noise: str = "2cam_post",
+def align_demos(demos, rules: TaskRules, env):
+    """The task's frame alignment (:class:`TaskRules` ``align``): a horizontal shift per demo."""
+    if rules.align is None:
+        return demos
+    u = env.unwrapped
+    anchor = {"site": lambda: np.asarray(u.mj_model.body("pouring_target").pos),
+              "mug": lambda: np.asarray(u.mug_pos)}[rules.align]()[:2]
+    last = np.asarray(_hindsight(demos))[:, :2]
+    shift = np.zeros((last.shape[0], 3), np.float32)
+    shift[:, :2] = anchor[None] - last
+    pose = np.array(demos.object_pose)
+    pose[..., :3, 3] += shift[:, None]
+    out = demos.replace(keypoints=jnp.asarray(np.asarray(demos.keypoints) + shift[:, None, None]),
+                        object_pose=jnp.asarray(pose))
+    if demos.joint_frames is not None:
+        frames = np.array(demos.joint_frames)
+        frames[..., :3, 3] += shift[:, None, None]
+        out = out.replace(joint_frames=jnp.asarray(frames))
+    return out
+
+
+def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 100, noise: str = "2cam_post",
               objective: str = "vector", seed: int = 0, cfg: TranslateConfig | None = None,
               human_batch=None) -> tuple[dict, dict]:
-    """Translates human demos into a robot-demo dataset for ``<task>-<obj>``.
+    """Translates human demos into a robot-demo dataset for the task's env.
+
+    ``obj`` picks the relocate object; pour (mug) and place inside (banana) have one each
+    (None or "" picks it). Task-specific rules are in :data:`TASK_RULES`.
 
     Returns:
       ``(dataset, summary)``: ``dataset`` has ``observations [N, H, obs]``, ``actions [N, H, 30]``,
-      ``rewards [N, H]``, ``qpos [N, H, nq]``, ``qvel [N, H, nv]``, ``target [N, 3]``,
-      ``mask [N, H]`` and ``version``; ``summary`` the report described in the module docstring.
+      ``rewards [N, H]``, ``qpos [N, H, nq]``, ``qvel [N, H, nv]``, ``target [N, 3]`` (the
+      mocap marker), ``held [N, H]`` (the hold weights), ``mask [N, H]`` and ``version``;
+      ``summary`` the report described in the module docstring.
     """
     import envs
     from retarget import pipeline
 
-    if task != "relocate":
-        raise ValueError(f"translation is implemented for relocate; got task {task!r}")
-    env = env if env is not None else envs.make(f"{task}-{obj}")
+    rules, obj = task_rules(task, obj)
+    env = env if env is not None else envs.make(rules.env_name(task, obj))
     cfg = cfg or default_config(objective)
     from dexmv_jax import human
 
-    demos = human_batch if human_batch is not None else human_demos(task, obj, source, num, noise, seed)
+    speed = cfg.synth_speed or rules.synth_speed
+    demos = human_batch if human_batch is not None else human_demos(task, obj, source, num, noise, seed, speed)
     demos = human.fill_missing(demos)
     if cfg.smooth:
         demos = human.smooth(demos)
+    demos = align_demos(demos, rules, env)
     m = env.mj_model
     t0 = time.perf_counter()
     kp = np.asarray(demos.keypoints)
     mask = np.asarray(demos.mask, np.float32) * np.asarray(demos.object_mask, np.float32)
     object_pose = np.asarray(demos.object_pose)
     gc = cfg.grasp
-    held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames)
+    held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames, release=rules.release)
     if gc.stabilize:
-        object_pose = rest_object(object_pose, held)
+        object_pose = rest_object(object_pose, held, mask, release=rules.release)
         kp = stabilize_grasp(kp, object_pose, held)
     jf = None if demos.joint_frames is None else np.asarray(demos.joint_frames)
     q, solve_info = pipeline.retarget_batch(m, kp, has_wrist=True, joint_frames=jf, mask=mask,
@@ -472,7 +629,7 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     prims = _collision_primitives(env, obj)
     contacts = grasp_contacts(m, kp, object_pose, held, prims, gc)
     if gc.snap:
-        q = snap_fingertips(m, q, object_pose, held, contacts, prims, cfg)
+        q = snap_fingertips(m, q, object_pose, held, contacts, prims, cfg, rules.object_joint)
     t_retarget = time.perf_counter() - t0
     base = np.asarray(m.qpos0, np.float32)
     actions, qpos, qvel, qacc, ainfo = pipeline.estimate_actions(env.unwrapped.mjx_compatible_model(), q, demos.fps, mask=mask,
@@ -483,17 +640,21 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     ctrl = np.array(ainfo.ctrl)
     clip_fraction = float(ainfo.clip_fraction)
     N, M = actions.shape[:2]
-    obj_adr = m.jnt_qposadr[m.joint("object_joint").id]
-    obj_dof = m.jnt_dofadr[m.joint("object_joint").id]
-    targets = np.asarray(_hindsight(demos))
+    obj_adr = m.jnt_qposadr[m.joint(rules.object_joint).id]
+    obj_dof = m.jnt_dofadr[m.joint(rules.object_joint).id]
+    if rules.target == "last_object":
+        targets = np.asarray(_hindsight(demos))
+    else:
+        targets = np.broadcast_to(np.asarray(env.sample_init(jax.random.PRNGKey(0))[2])[0], (N, 3))
     for i in range(N):
         qpos[i, :, obj_adr:obj_adr + 7] = _interp_object(object_pose[i][mask[i] > 0], demos.fps, times)
         # object velocity by finite differences of the interpolated positions
         qvel[i, :, obj_dof:obj_dof + 3] = np.gradient(qpos[i, :, obj_adr:obj_adr + 3], times, axis=0)
         qvel[i, :, obj_dof + 3:obj_dof + 6] = 0.0
+    qpos = _start_extra_bodies(env, qpos, obj_adr)
+    held100 = np.stack([np.interp(times * demos.fps, np.arange(held.shape[1]), h) for h in held])
     if gc.grip_force > 0 or gc.carry_weight:
-        held100 = np.stack([np.interp(times * demos.fps, np.arange(held.shape[1]), h) for h in held])
-        ctrl = ctrl + contact_ctrl(m, qpos, held100, contacts, prims, gc)
+        ctrl = ctrl + contact_ctrl(m, qpos, held100, contacts, prims, gc, rules.object_body)
         actions, clip_fraction = _normalize(m, ctrl, valid)
     # horizon rule
     H = env.horizon
@@ -501,6 +662,7 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
     out_q = np.zeros((N, H, m.nq), np.float32)
     out_v = np.zeros((N, H, m.nv), np.float32)
     out_a = np.zeros((N, H, actions.shape[-1]), np.float32)
+    out_held = np.zeros((N, H), np.float32)
     out_mask = np.zeros((N, H), np.float32)
     for i in range(N):
         L = lengths[i]
@@ -508,21 +670,24 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
         stop = min(L, start + H)
         n = stop - start
         out_q[i, :n], out_v[i, :n], out_a[i, :n] = qpos[i, start:stop], qvel[i, start:stop], actions[i, start:stop]
+        out_held[i, :n] = held100[i, start:stop]
         out_mask[i, :n] = 1.0
         if n < H:  # pad by holding the last state (masked out)
             out_q[i, n:], out_v[i, n:], out_a[i, n:] = out_q[i, n - 1], 0.0, out_a[i, n - 1]
     if cfg.track is not None and cfg.track.enabled:
         from retarget import tracking
 
-        out_a, _, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask,
-                                                  targets[:, None, :].astype(np.float32), cfg.track,
-                                                  dt=float(times[1] - times[0]))
+        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask,
+                                                     targets[:, None, :].astype(np.float32), cfg.track,
+                                                     dt=float(times[1] - times[0]))
         clip_fraction = tinfo["clipped_action_fraction"]
+        out_q = _simulated_extra_bodies(env, out_q, sim_q, obj_adr)
     obs, rewards = demo_observations(env, out_q, out_v, targets)
     dataset = {
         "observations": obs, "actions": out_a, "rewards": rewards * out_mask, "qpos": out_q, "qvel": out_v,
-        "target": targets.astype(np.float32), "mask": out_mask, "version": np.asarray(DATASET_VERSION),
-        "fps": np.asarray(demos.fps), "source": np.asarray(str(demos.source)),
+        "target": targets.astype(np.float32), "held": out_held, "mask": out_mask,
+        "version": np.asarray(DATASET_VERSION), "fps": np.asarray(demos.fps),
+        "source": np.asarray(str(demos.source)), "task": np.asarray(task), "object": np.asarray(obj),
     }
     summary = {
         "num_demos": int(N), "control_steps": int(out_mask.sum()),
@@ -532,9 +697,47 @@ def translate(task: str, obj: str, source: str, *, env=None, num: int = 100, noi
         "contact_fingers_mean": float(contacts.sum(1).mean()),
         "retarget_seconds": t_retarget, "total_seconds": time.perf_counter() - t0,
     }
-    summary.update(replay_report(env, dataset))
-    summary.update(contact_report(env, obj, dataset, demos.object_scale))
+    summary.update(replay_report(env, dataset, obj_adr))
+    summary.update(contact_report(env, obj, dataset, rules.object_body, obj_adr))
     return dataset, summary
+
+
+def _extra_slice(m, obj_adr: int) -> slice:
+    """qpos entries after the robot's 30 and the object's 7 (pour: the water particles)."""
+    return slice(obj_adr + 7, m.nq) if obj_adr + 7 < m.nq else slice(0, 0)
+
+
+def _start_extra_bodies(env, qpos: np.ndarray, obj_adr: int) -> np.ndarray:
+    """Bodies human video does not see (pour's water) start where the env's reset puts them.
+
+    The water fills the mug at the start: its slide coordinates carry the mug's horizontal
+    offset from its model position, as in the env's reset; the later states come from the
+    tracked replay (:func:`_simulated_extra_bodies`).
+    """
+    m = env.mj_model
+    extra = _extra_slice(m, obj_adr)
+    if extra.stop == extra.start:
+        return qpos
+    n = extra.stop - extra.start
+    joints = [j for j in range(m.njnt) if extra.start <= m.jnt_qposadr[j] < extra.stop]
+    if n % 3 or any(m.jnt_type[j] != 2 for j in joints):  # mjJNT_SLIDE
+        raise ValueError(f"cannot start the {n} qpos entries after the object: expected x/y/z slides")
+    offset = np.zeros(3, qpos.dtype)
+    out = qpos.copy()
+    for i in range(qpos.shape[0]):
+        offset[:2] = qpos[i, 0, obj_adr:obj_adr + 2] - m.qpos0[obj_adr:obj_adr + 2]
+        out[i, :, extra] = np.tile(offset, n // 3)
+    return out
+
+
+def _simulated_extra_bodies(env, qpos: np.ndarray, sim_q: np.ndarray, obj_adr: int) -> np.ndarray:
+    """Demo states whose unobserved bodies (pour's water) are the tracked replay's."""
+    extra = _extra_slice(env.mj_model, obj_adr)
+    if extra.stop == extra.start:
+        return qpos
+    out = qpos.copy()
+    out[:, 1:, extra] = sim_q[:, :-1, extra]  # sim_q[t] is the state after action t
+    return out
 
 
 def _hindsight(demos) -> jax.Array:
@@ -559,8 +762,13 @@ def demo_observations(env, qpos: np.ndarray, qvel: np.ndarray, targets: np.ndarr
     return np.asarray(obs).reshape(N, H, -1), np.asarray(rew).reshape(N, H)
 
 
-def replay_report(env, dataset: dict) -> dict:
-    """Open-loop replay of the estimated actions from each demo's first state."""
+def replay_report(env, dataset: dict, obj_adr: int = 30) -> dict:
+    """Open-loop replay of the estimated actions from each demo's first state.
+
+    Reports the finger-joint RMSE and arm position error against the demo states, the
+    fraction of replays that lift the object by >= 2 cm, and the env's ``success`` and
+    ``score`` (its task metric; relocate has none) at each replay's last valid state.
+    """
     from retarget import tracking
 
     q, a, mask, target = (dataset[k] for k in ("qpos", "actions", "mask", "target"))
@@ -569,16 +777,34 @@ def replay_report(env, dataset: dict) -> dict:
     ref, sim, m = q[:, 1:], sim_q[:, :-1], mask[:, 1:] > 0
     finger = np.sqrt(((sim[..., 6:30] - ref[..., 6:30]) ** 2)[m].mean())
     arm = np.abs(sim[..., :3] - ref[..., :3])[m].max(-1).mean()
-    z0 = q[:, 0, 32]
-    lifted = (np.where(m, sim[..., 32], -np.inf).max(1) - z0) >= 0.02
-    return {"replay_finger_rmse_rad": float(finger), "replay_arm_error_m": float(arm),
-            "replay_lift_fraction": float(lifted.mean())}
+    z = obj_adr + 2
+    lifted = (np.where(m, sim[..., z], -np.inf).max(1) - q[:, 0, z]) >= 0.02
+    last = np.maximum(mask.sum(1).astype(int) - 2, 0)  # the state after the last valid action
+    final = sim_q[np.arange(len(q)), last]
+    metrics = _final_metrics(env)(jnp.asarray(final), jnp.asarray(target[:, None, :]))
+    out = {"replay_finger_rmse_rad": float(finger), "replay_arm_error_m": float(arm),
+           "replay_lift_fraction": float(lifted.mean()),
+           "replay_success": float(np.mean(np.asarray(metrics["success"])))}
+    if "score" in metrics:
+        out["replay_score"] = float(np.mean(np.asarray(metrics["score"])))
+    return out
 
 
-def contact_report(env, obj: str, dataset: dict, object_scale: float) -> dict:
+def _final_metrics(env):
+    @jax.jit
+    @jax.vmap
+    def f(q, mocap):
+        state = env.reset_to(jax.random.PRNGKey(0), q, None, mocap)
+        return env.evaluate(state.physics, state.info)[1]
+
+    return f
+
+
+def contact_report(env, obj: str, dataset: dict, object_body: str = "object", obj_adr: int = 30) -> dict:
     """Hold-phase fingertips against the object's collision geometry (demo states).
 
-    The hold phase is every state where the demo's object is more than 2 cm above its start.
+    The hold phase is every state where the demo's object is more than 2 cm above its start
+    and, where the dataset has ``held``, fully held (place inside lets go in the mug).
     Passes when at least 3 fingertips including the thumb are within 1 cm of the surface and
     none is more than 5 mm inside it.
     """
@@ -588,13 +814,15 @@ def contact_report(env, obj: str, dataset: dict, object_scale: float) -> dict:
     m = env.mj_model
     d = mujoco.MjData(m)
     sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
-    body = m.body("object").id
+    body = m.body(object_body).id
     prims = objects.collision_primitives(obj, scale=env.cfg.object_scale)
     q, mask = dataset["qpos"], dataset["mask"]
+    held = dataset.get("held", np.ones_like(mask))
+    z = obj_adr + 2
     ok_frames, inside_max, n_hold = [], 0.0, 0
     for i in range(q.shape[0]):
-        z0 = q[i, 0, 32]
-        for t in np.flatnonzero((mask[i] > 0) & (q[i, :, 32] > z0 + 0.02))[::5]:
+        z0 = q[i, 0, z]
+        for t in np.flatnonzero((mask[i] > 0) & (held[i] >= 1.0) & (q[i, :, z] > z0 + 0.02))[::5]:
             d.qpos[:] = q[i, t]
             mujoco.mj_kinematics(m, d)
             R = d.xmat[body].reshape(3, 3)
@@ -631,6 +859,8 @@ def format_summary(summary: dict) -> str:
         ("replay finger RMSE (rad)", f"{summary['replay_finger_rmse_rad']:.3f}"),
         ("replay arm error (m)", f"{summary['replay_arm_error_m']:.4f}"),
         ("replay lifts object >= 2 cm", f"{100 * summary['replay_lift_fraction']:.0f} %"),
+        ("replay success", f"{100 * summary['replay_success']:.0f} %"),
+    ] + ([("replay score (task metric)", f"{summary['replay_score']:.3f}")] if "replay_score" in summary else []) + [
         ("hold frames passing the fingertip check", f"{100 * summary['hold_contact_pass_fraction']:.0f} %"),
         ("max fingertip penetration (mm)", f"{1000 * summary['hold_max_penetration_m']:.1f}"),
         ("translation time (s)", f"{summary['total_seconds']:.1f}"),
@@ -645,8 +875,9 @@ def main(argv=None) -> dict:
 
     p = argparse.ArgumentParser(prog="python -m experiments.translate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="relocate", choices=["relocate"])
-    p.add_argument("--obj", required=True)
+    p.add_argument("--task", default="relocate", choices=sorted(TASK_RULES))
+    p.add_argument("--obj", default=None, help="relocate: the object (required); pour and place "
+                                               "inside have one each")
     p.add_argument("--source", default="synthetic")
     p.add_argument("--out", required=True)
     p.add_argument("--num", type=int, default=100)

@@ -89,6 +89,9 @@ def test_pour_and_place_smoke_runs(task, tmp_path):
     summary = cli.main(["--algo", "trpo", "--preset", "smoke", "--out", str(tmp_path), "run.video=false"])
     assert summary["env"] == task and summary["iterations"] == 2
     assert "score" in summary["metrics"] and 0.0 <= summary["metrics"]["score"] <= 1.0
-    # demo-based algorithms need robot demos: the error says what is valid
-    with pytest.raises(ValueError, match="relocate"):
-        cli.main(["--algo", "dapg", "--preset", "smoke", "--out", str(tmp_path), "run.video=false"])
+    if task == "place_inside":  # demo-based algorithms translate the task's synthetic demos
+        summary = cli.main(["--algo", "dapg", "--preset", "smoke", "--out", str(tmp_path), "run.video=false",
+                            "demos.num=2"])
+        assert summary["iterations"] == 2 and np.isfinite(summary["metrics"]["score"])
+        demos = np.load(tmp_path / "place_inside-dapg-smoke" / "demos.npz")
+        assert demos["actions"].shape[:2] == (2, 50) and str(demos["task"]) == "place_inside"

@@ -135,3 +135,61 @@ def test_real_dexmv_example_translates(shared_dir):
     assert ds["mask"].sum() == env.horizon  # 122 frames at 25 Hz = 484 steps: the tail is kept
     assert np.isfinite(s["tsv_residual_mm"]) and s["hold_frames_checked"] > 0
     assert s["replay_arm_error_m"] <= 0.06, s  # measured 0.040 (noisy real object poses)
+
+
+def test_held_weights_release():
+    """Place inside lets go: the hold ends once the object rests at its final pose."""
+    from experiments import translate as tr
+
+    T = 30
+    pose = np.tile(np.eye(4, dtype=np.float32), (1, T, 1, 1))
+    pose[0, 10:20, 2, 3] = np.linspace(0.02, 0.2, 10)  # lifted from frame 10 ...
+    pose[0, 20:, 2, 3] = 0.2  # ... and left at rest from frame 20 on
+    mask = np.ones((1, T), np.float32)
+    kept = tr.held_weights(pose, mask, threshold=0.015, ramp=3)
+    np.testing.assert_allclose(kept[0, 10:], 1.0)  # relocate and pour never let go
+    w = tr.held_weights(pose, mask, threshold=0.015, ramp=3, release=True)
+    np.testing.assert_allclose(w[0, 10:19], 1.0)
+    np.testing.assert_allclose(w[0, 19:22], [0.75, 0.5, 0.25])
+    np.testing.assert_allclose(w[0, 22:], 0.0)
+    rest = tr.rest_object(pose + np.float32(0.001) * np.arange(T)[None, :, None, None], w, mask, release=True)
+    assert np.ptp(rest[0, 22:, 2, 3]) == 0.0  # after the release the object rests at one pose
+
+
+def test_task_rules_errors():
+    from experiments import translate as tr
+
+    with pytest.raises(ValueError, match="unknown task"):
+        tr.task_rules("stack")
+    with pytest.raises(ValueError, match="relocate needs an object"):
+        tr.task_rules("relocate", None)
+    with pytest.raises(ValueError, match="banana"):
+        tr.task_rules("place_inside", "mug")
+    assert tr.task_rules("pour")[1] == "mug"
+
+
+@pytest.mark.parametrize("task", ["pour", "place_inside"])
+def test_pour_and_place_demos_translate(task):
+    import envs
+    from experiments import translate as tr
+
+    env = envs.make(task)
+    ds, s = tr.translate(task, None, "synthetic", env=env, num=2, seed=0)
+    H = env.horizon
+    assert ds["observations"].shape == (2, H, 43) and ds["actions"].shape == (2, H, 30)
+    assert np.isfinite(ds["observations"]).all() and np.abs(ds["actions"]).max() <= 1.0
+    assert ds["mask"].sum(1).min() > 150 and str(ds["task"]) == task
+    assert 0.0 <= s["replay_score"] <= 1.0 and s["replay_lift_fraction"] > 0.0, s
+    if task == "pour":
+        # the water starts in the mug and then moves as the tracked replay simulated it
+        u = env.unwrapped
+        particles = np.asarray(u.particle_pos0)[None, None] + ds["qpos"][..., u.particle_qpos:].reshape(2, H, -1, 3)
+        mug = ds["qpos"][:, 0, u.mug_qpos:u.mug_qpos + 3]
+        assert np.abs(particles[:, 0, :, :2] - mug[:, None, :2]).max() < 0.03
+        assert np.abs(np.diff(particles, axis=1)).max() > 1e-3
+        # hindsight: the pouring site is the mug's last position, above the tank after alignment
+        site = np.broadcast_to(u.mj_model.body("pouring_target").pos[:2], (2, 2))
+        np.testing.assert_allclose(ds["target"][:, :2], site, atol=1e-4)
+    else:
+        assert (ds["held"][:, -1] == 0).all()  # the banana is let go in the mug
+        np.testing.assert_allclose(ds["target"], np.broadcast_to(np.asarray(env.unwrapped.mug_pos), (2, 3)), atol=1e-6)

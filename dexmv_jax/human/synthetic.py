@@ -465,8 +465,9 @@ def _start_pose(key, cfg: SynthConfig) -> jax.Array:
     return rotations.se3(R, p)
 
 
-def _grasp_rotation(key, side: jax.Array) -> jax.Array:
-    """Wrist rotation of the grasp: side (the tilted handshake) where ``side`` is 1, top where it is 0."""
+def _grasp_rotation(key, side: jax.Array, pitch: jax.Array | float = 0.0) -> jax.Array:
+    """Wrist rotation of the grasp: side (the tilted handshake) where ``side`` is 1, top where it
+    is 0; ``pitch`` (rad) turns the top grasp's fingers further down (the forearm up)."""
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
     # Side: approach azimuth (fingers turned away from the object, not into it), palm tilted a
     # little toward the table, fingers slightly down.
@@ -480,7 +481,7 @@ def _grasp_rotation(key, side: jax.Array) -> jax.Array:
     # Top: palm down, fingers about level over the object.
     top_R = (
         rotations.rot_z(_u(k4, -0.25, 0.25))
-        @ rotations.rot_x(-_u(k5, -0.05, 0.15))
+        @ rotations.rot_x(-_u(k5, -0.05, 0.15) - pitch)
         @ rotations.rot_y(_u(k6, -0.15, 0.15))
         @ jnp.asarray(R_PALM_DOWN, jnp.float32)
     )
@@ -495,11 +496,11 @@ GRASP_POINT_FLAT = (-0.1, -0.018, 0.0)
 FLAT_HEIGHT = 0.045
 
 
-def _grasp(key, obj: ObjectParams, obj0, bone_lengths, cfg, aim_offset=None):
+def _grasp(key, obj: ObjectParams, obj0, bone_lengths, cfg, aim_offset=None, pitch=0.0):
     """Grasp keyframes: pre-grasp pose, grasp pose, pre-shape and closed angles, tip clearance."""
     k_rot, k_pre, k_h, k_back = jax.random.split(key, 4)
     side = obj.side_grasp > 0.5
-    R = _grasp_rotation(k_rot, obj.side_grasp)
+    R = _grasp_rotation(k_rot, obj.side_grasp, pitch)
     height = obj.size[2]
     center = obj0[:3, 3]
     # Side grasps grip the body a bit above its middle, keeping the little finger off the table.
@@ -596,7 +597,11 @@ def _place_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     # Grip the end that stays up (world -x: supination turns it to +z), above the mug's rim.
     half_len = 0.5 * obj.size[1]
     aim_off = jnp.array([-0.55, 0.0, 0.0]) * half_len
-    pre, grasp, pre_a, closed, tip_clear = _grasp(ks[3], obj, obj0, bone_lengths, cfg, aim_offset=aim_off)
+    # Fingers pitched down ~25 deg, so the forearm rises over the mug behind the banana (a level
+    # hand would put the robot's forearm through it; DexMV's place policy grasps this way too).
+    pitch = _u(ks[18], 0.35, 0.55)
+    pre, grasp, pre_a, closed, tip_clear = _grasp(ks[3], obj, obj0, bone_lengths, cfg, aim_offset=aim_off,
+                                                  pitch=pitch)
     lift = _translate(grasp, jnp.array([0.0, 0.0, _u(ks[4], 0.08, 0.12)]))
     # Supination about the forward axis (+y) stands the banana up; carry it over the mug.
     turn = rotations.rot_y(np.pi / 2 + _u(ks[5], -0.15, 0.15))
