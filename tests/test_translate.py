@@ -49,8 +49,8 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.049, can 0.044, mustard
-# 0.040, sugar box 0.035, clamp 0.115 rad; arm error 0.72-0.83 cm; the 100-demo figures are in
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.039, can 0.044, mustard
+# 0.037, sugar box 0.031, clamp 0.103 rad; arm error 0.70-0.80 cm; the 100-demo figures are in
 # BENCHMARKS.md), with margin. Fingertips end on the surface of every object but the flat clamp;
 # of these 3 demos the replays lift the mug and the clamp, not the can, bottle or box.
 GATES = {
