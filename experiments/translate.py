@@ -13,8 +13,8 @@ the table frame; gaps filled, hand and object low-pass filtered) -> object-aware
 stabilisation (the object rests at one pose until it is picked up, the hand is rigid on it
 while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the robot hand is
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
-others kept off it, and the palm and phalanges pushed out of the object and the table) -> minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques
-(fingertip grip forces and the held object's weight, the terms inverse dynamics without
+others kept off it, and the palm and phalanges pushed out of the object and the table) ->
+minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques (fingertip grip forces and the held object's weight, the terms inverse dynamics without
 constraints cannot know) -> normalised actions -> a PI-tracked replay in the env whose applied
 controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the
 tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actions). Object
@@ -118,8 +118,9 @@ class TaskRules:
         part of the model) or onto the static mug (``"mug"``, place inside).
       target: the episode's mocap marker: ``"last_object"`` (the hindsight goal: relocate's
         target, pour's pouring site) or ``"env"`` (the env's own: the place mug is fixed).
-      synth_speed: pace of the synthetic demos (1 = human-like). Pour and place run at 2.5x so
-        that the whole task (about 4-7 s at a human pace) fits DexMV's 200-step horizon.
+      synth_speed: pace of the synthetic demos (1 = human-like). Pour and place run at 1.6x so
+        that most of the task (about 4-7 s at a human pace) fits DexMV's 200-step horizon (at
+        2x and faster the arm can no longer follow).
     """
 
     objects: tuple[str, ...]
@@ -454,14 +455,13 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
             r = np.where(want_contact, sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
             rc, jc = hand_contacts()
-            rows = [n_world_f @ _site_jac(s) for n_world_f, s in zip(n @ R.T, sites)]
+            rows = []
+            for n_f, s in zip(n @ R.T, sites):  # d sdf / dq = n^T J_tip
+                mujoco.mj_jacSite(m, d, jac, None, s)
+                rows.append(n_f @ jac[:, :30])
             J = np.concatenate([np.stack(rows), jc[:, :30]]) @ E
             r = np.concatenate([r, rc])
             return r, J, r @ r + np.sum(reg * (z - z0) ** 2)
-
-        def _site_jac(s):
-            mujoco.mj_jacSite(m, d, jac, None, s)
-            return jac[:, :30]
 
         r, J, cost = residual(z)
         if not want_contact.any() and not (r < 0).any():
@@ -607,7 +607,9 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     from dexmv_jax import human
 
     speed = cfg.synth_speed or rules.synth_speed
-    demos = human_batch if human_batch is not None else human_demos(task, obj, source, num, noise, seed, speed)
+    if human_batch is None:
+        human_batch = human_demos(task, obj, source, num, noise, seed, speed)
+    demos = human_batch
     demos = human.fill_missing(demos)
     if cfg.smooth:
         demos = human.smooth(demos)
@@ -860,7 +862,7 @@ def format_summary(summary: dict) -> str:
         ("replay arm error (m)", f"{summary['replay_arm_error_m']:.4f}"),
         ("replay lifts object >= 2 cm", f"{100 * summary['replay_lift_fraction']:.0f} %"),
         ("replay success", f"{100 * summary['replay_success']:.0f} %"),
-    ] + ([("replay score (task metric)", f"{summary['replay_score']:.3f}")] if "replay_score" in summary else []) + [
+        ("replay score (task metric)", f"{summary['replay_score']:.3f}" if "replay_score" in summary else "-"),
         ("hold frames passing the fingertip check", f"{100 * summary['hold_contact_pass_fraction']:.0f} %"),
         ("max fingertip penetration (mm)", f"{1000 * summary['hold_max_penetration_m']:.1f}"),
         ("translation time (s)", f"{summary['total_seconds']:.1f}"),
