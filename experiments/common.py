@@ -79,10 +79,10 @@ def preset_overrides(preset: str, algo: str) -> list[str]:
     * ``paper``: the reference (200 trajectories x the env horizon per iteration, 2000
       iterations, 20 evaluation episodes each iteration; DAPG lambda0 0.1 / lambda1 0.99,
       SOIL 0.01 / 0.99 from DexMV's example configs).
-    * ``cpu``: one DAPG seed on relocate-mug on a 2-core CPU in about 20 minutes: 50
-      trajectories per iteration, 300 iterations, evaluation every 10 (6M env steps; an
-      estimate from the ~5,600 env steps/s including updates measured by bench_train); DAPG
-      starts from BC pre-training on the demos.
+    * ``cpu``: for a 2-core CPU: 50 trajectories per iteration, 300 iterations, evaluation
+      every 10 (6M env steps; sized for 20 minutes from bench_train's ~5,600 env steps/s, a
+      DAPG seed measured 36 minutes at 2,600 env steps/s, RESULTS.md); DAPG starts from BC
+      pre-training on the demos.
     * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
     """
     if preset not in PRESETS:
