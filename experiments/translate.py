@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import sys
 import time
 from pathlib import Path
@@ -792,7 +793,10 @@ def replay_report(env, dataset: dict, obj_adr: int = 30) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=8)
 def _final_metrics(env):
+    """The env's jitted, vmapped metrics of states (one per env, like the tracked replay)."""
+
     @jax.jit
     @jax.vmap
     def f(q, mocap):
