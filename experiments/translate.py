@@ -80,9 +80,15 @@ class GraspConfig:
         that penetrates cannot be reached by the simulated hand, so it would only show up as
         tracking error and as contact forces the actions did not plan for.
       penetration_tol: penetration (m) a hand geom may keep with ``clear_hand``.
-      snap_iters: Gauss-Newton iterations of the snap.
+      clear_self: with ``clear_hand``, also part hand geoms that penetrate each other (the
+        human fingers retargeted onto the larger robot hand overlap, mostly ring and little).
+      snap_iters: Levenberg-Marquardt iterations per frame of the clearing before the hold.
+      grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
+        can afford to converge: the contacts with the object make it the slower problem).
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
-        squared fingertip distances; the hand joints get 1e-4 per rad^2).
+        squared fingertip distances).
+      joint_weight: regularisation of the hand joints in the snap (per rad^2): how far the
+        snapped pose may move from the retargeted one (1e-4: 0.1 rad costs as much as 1 mm).
       grip_force: normal force (N) each fingertip in contact presses onto the object with;
         its joint torques ``J^T f`` are added to the actions (the contact term DexMV drops).
       carry_weight: add the held object's weight to the arm and wrist torques.
@@ -98,8 +104,11 @@ class GraspConfig:
     clear_offset: float = 0.005
     clear_hand: bool = True
     penetration_tol: float = 0.001
+    clear_self: bool = True
     snap_iters: int = 20
+    grasp_iters: int = 100
     slide_weight: float = 0.1
+    joint_weight: float = 1e-4
     grip_force: float = 10.0
     carry_weight: bool = True
 
@@ -415,38 +424,48 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     robot_root = m.body_rootid[m.jnt_bodyid[0]]
     robot_geom = m.body_rootid[m.geom_bodyid] == robot_root
     tip_bodies = {m.site_bodyid[s] for s in sites}
+    object_body = m.jnt_bodyid[m.joint(object_joint).id]
 
     def hand_contacts():
-        """Penetrating contacts of hand geoms (not the fingertips' own distal geoms, whose
-        targets are set above) with anything else: ``(depth residual [K], d dist/d qvel [K, nv])``."""
+        """Penetrating contacts of hand geoms with anything else and (``clear_self``) with each
+        other; the fingertips' distal geoms against the object are left out (their distances
+        are targets of their own): ``(depth residual [K], d dist/d qvel [K, nv])``."""
         if not gc.clear_hand:
             return np.zeros(0), np.zeros((0, m.nv))
         mujoco.mj_collision(m, d)
         res, rows = [], []
         for c in d.contact[:d.ncon]:
             hand1, hand2 = robot_geom[c.geom1], robot_geom[c.geom2]
-            if hand1 == hand2 or c.dist >= -gc.penetration_tol:
+            if c.dist >= -gc.penetration_tol or not (hand1 or hand2):
                 continue
-            g = c.geom1 if hand1 else c.geom2
-            b = m.geom_bodyid[g]
-            if b in tip_bodies:
-                continue
-            mujoco.mj_jac(m, d, jac, None, c.pos, b)
-            # the normal points from geom1 to geom2: moving geom1 along it closes the gap
-            sign = -1.0 if hand1 else 1.0
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            n = c.frame[:3]  # from geom1 to geom2: d dist = n^T (J2 - J1) dq
+            if hand1 and hand2:
+                if not gc.clear_self:
+                    continue
+                mujoco.mj_jac(m, d, jac, None, c.pos, b2)
+                row = n @ jac
+                mujoco.mj_jac(m, d, jac, None, c.pos, b1)
+                row = row - n @ jac
+            else:
+                b, sign, other = (b1, -1.0, b2) if hand1 else (b2, 1.0, b1)
+                if b in tip_bodies and other == object_body:
+                    continue  # the fingertips' distances to the object are targets of their own
+                mujoco.mj_jac(m, d, jac, None, c.pos, b)
+                row = sign * (n @ jac)
             res.append(c.dist + gc.penetration_tol)
-            rows.append(sign * (c.frame[:3] @ jac))
+            rows.append(row)
         if not res:
             return np.zeros(0), np.zeros((0, m.nv))
         return np.asarray(res), np.stack(rows)
 
-    def solve(qt, pose, want_contact, move):
+    def solve(qt, pose, want_contact, move, iters):
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
         _set_object(m, d, pose, object_joint)
         z = np.asarray(space.from_q(qt), np.float64)
         z0 = z.copy()
-        reg = np.where(hand_vars, 1e-4, gc.slide_weight)
+        reg = np.where(hand_vars, gc.joint_weight, gc.slide_weight)
 
         def residual(z):
             d.qpos[:30] = np.asarray(space.to_q(z))
@@ -468,7 +487,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         if not want_contact.any() and not (r < 0).any():
             return qt
         lam = 1e-4
-        for _ in range(gc.snap_iters):  # Levenberg-Marquardt: accepted steps only
+        for _ in range(iters):  # Levenberg-Marquardt: accepted steps only
             J = J * move[None]
             H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~move)
             dz = -np.linalg.solve(H + lam * np.diag(np.diag(H)), J.T @ r + reg * (z - z0))
@@ -489,7 +508,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         before = np.flatnonzero((held[i] < 1.0))
         fix = np.zeros_like(q[i])
         for t in before:
-            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, pre_vars) - q[i, t]
+            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, pre_vars, gc.snap_iters) - q[i, t]
         if before.size:
             k = np.ones(5) / 5.0  # the corrections are smoothed so they add no jerk
             fix = np.stack([np.convolve(fix[:, j], k, mode="same") for j in range(fix.shape[1])], -1)
@@ -499,7 +518,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         if full.size == 0:
             continue
         t = int(full[full.size // 2])
-        dq = solve(q[i, t], object_pose[i, t], contacts[i], moving) - q[i, t]
+        dq = solve(q[i, t], object_pose[i, t], contacts[i], moving, gc.grasp_iters) - q[i, t]
         dq[3:8] = 0.0
         on = held[i] > 0
         out[i, on] = np.asarray(space.project(out[i, on] + held[i, on, None] * dq[None]))

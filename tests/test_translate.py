@@ -74,6 +74,42 @@ def test_object_aware_steps_put_fingertips_on_the_object():
     assert with_steps["replay_lift_fraction"] >= without["replay_lift_fraction"]
 
 
+def test_clearing_parts_overlapping_fingers():
+    """Retargeted fingers that overlap (the larger robot hand on a human pose) are parted."""
+    import dataclasses
+
+    import mujoco
+    from experiments import translate as tr
+
+    env, _, _ = _translate("mug")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    robot = m.body_rootid[m.jnt_bodyid[0]]
+
+    def deepest_self_contact(q30):
+        d.qpos[:] = m.qpos0
+        d.qpos[:30] = q30
+        mujoco.mj_forward(m, d)
+        return min((c.dist for c in d.contact[:d.ncon]
+                    if m.body_rootid[m.geom_bodyid[c.geom1]] == robot == m.body_rootid[m.geom_bodyid[c.geom2]]),
+                   default=1.0)
+
+    q = np.asarray(m.qpos0[:30], np.float64).copy()
+    for name, value in (("LFJ3", 0.44), ("LFJ2", 0.8), ("RFJ2", 0.8)):  # little finger bent onto the ring
+        q[m.joint(name).id] = value
+    assert deepest_self_contact(q) < -0.005
+    T = 9  # frames before any hold: the clearing path
+    qs = np.tile(q, (1, T, 1))
+    pose = np.tile(np.eye(4), (1, T, 1, 1))
+    pose[..., :3, 3] = m.qpos0[30:33]  # the mug at rest, away from the hand
+    args = (pose, np.zeros((1, T)), np.zeros((1, 5), bool), tr._collision_primitives(env, "mug"))
+    cfg = tr.default_config()
+    cleared = tr.snap_fingertips(m, qs, *args, cfg)
+    assert deepest_self_contact(cleared[0, T // 2]) > -cfg.grasp.penetration_tol - 5e-4
+    off = dataclasses.replace(cfg, grasp=dataclasses.replace(cfg.grasp, clear_self=False))
+    assert deepest_self_contact(tr.snap_fingertips(m, qs, *args, off)[0, T // 2]) < -0.005
+
+
 def test_tracked_actions_replay_the_tracked_motion():
     """The PI-tracked actions reproduce the tracked motion open loop and track better than
     inverse dynamics alone."""
