@@ -49,18 +49,18 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.039, can 0.044, mustard
-# 0.037, sugar box 0.031, clamp 0.103 rad; arm error 0.70-0.80 cm; the 100-demo figures are in
-# BENCHMARKS.md), with margin. Fingertips end on the surface of every object but the flat clamp;
-# of these 3 demos the replays lift the mug and the clamp, not the can, bottle or box.
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.024, can 0.022, mustard
+# 0.032, sugar box 0.027, clamp 0.096 rad; arm error 0.69-0.78 cm; fingertip check 0.99-1.0, the
+# clamp 0.74; the 100-demo figures are in BENCHMARKS.md), with margin. Of these 3 demos the
+# replays lift the mug and the clamp, not the can, bottle or box.
 GATES = {
-    "finger_rmse": {"mug": 0.07, "tomato_soup_can": 0.07, "mustard_bottle": 0.07, "sugar_box": 0.07,
-                    "large_clamp": 0.15},
+    "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
+                    "large_clamp": 0.13},
     "arm_error": 0.012,
     "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.005,
                     "mustard_bottle": 0.01, "sugar_box": 0.015},
-    "hold_pass": {"mug": 0.9, "tomato_soup_can": 0.9, "mustard_bottle": 0.9, "sugar_box": 0.9,
-                  "large_clamp": 0.6},
+    "hold_pass": {"mug": 0.95, "tomato_soup_can": 0.95, "mustard_bottle": 0.95, "sugar_box": 0.95,
+                  "large_clamp": 0.65},
     "lift": {"mug": 1 / NUM, "tomato_soup_can": 0.0, "mustard_bottle": 0.0, "sugar_box": 0.0,
              "large_clamp": 1 / NUM},
 }
