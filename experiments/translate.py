@@ -772,16 +772,20 @@ def demo_observations(env, qpos: np.ndarray, qvel: np.ndarray, targets: np.ndarr
     """The env's observations and rewards on demo states ``qpos [N, H, nq]``."""
     N, H, _ = qpos.shape
     mocap = np.broadcast_to(targets[:, None, None, :], (N, H, 1, 3))
+    obs, rew = _obs_reward(env)(qpos.reshape(N * H, -1), qvel.reshape(N * H, -1), mocap.reshape(N * H, 1, 3))
+    return np.asarray(obs).reshape(N, H, -1), np.asarray(rew).reshape(N, H)
 
-    @jax.jit
-    def obs_reward(q, v, mp):
+
+@functools.lru_cache(maxsize=8)
+def _obs_reward(env):
+    """The env's jitted, vmapped observation and reward of states (one per env)."""
+
+    def one(q, v, mp):
         state = env.reset_to(jax.random.PRNGKey(0), q, v, mp)
         reward, _ = env.evaluate(state.physics, state.info)
         return state.obs, reward
 
-    f = jax.vmap(obs_reward)
-    obs, rew = f(qpos.reshape(N * H, -1), qvel.reshape(N * H, -1), mocap.reshape(N * H, 1, 3))
-    return np.asarray(obs).reshape(N, H, -1), np.asarray(rew).reshape(N, H)
+    return jax.jit(jax.vmap(one))
 
 
 def replay_report(env, dataset: dict, obj_adr: int = 30) -> dict:
