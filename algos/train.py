@@ -36,6 +36,7 @@ continues from the file.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 import weakref
@@ -454,6 +455,15 @@ def _jitted(fns: TrainFns, batched: bool) -> tuple[Callable, Callable]:
     return per_fns[batched]
 
 
+def _without_num_iters(config_json: str) -> str:
+    """A config's JSON without its ``num_iters`` (for comparing a resumed run's config)."""
+    if not config_json:
+        return config_json
+    d = json.loads(config_json)
+    d.pop("num_iters", None)
+    return json.dumps(d, sort_keys=True)
+
+
 def train_resumable(
     cfg: TrainConfig,
     fns: TrainFns,
@@ -469,7 +479,8 @@ def train_resumable(
 
     If ``path`` already holds a checkpoint of the same config, the run continues from it, so
     a killed job restarted with the same arguments ends exactly where an uninterrupted one
-    would.
+    would. The configs may differ in ``num_iters`` alone (it only sets how long the loop
+    runs): a finished run is extended by resuming it with a larger one.
 
     Args:
       cfg: the config ``fns`` was built from (stored in and checked against the checkpoint).
@@ -488,10 +499,10 @@ def train_resumable(
     state = init(key, hparams)
     if os.path.exists(path):
         meta = checkpoint.read_metadata(path)
-        if meta["config"] != checkpoint.config_json(cfg):
+        if _without_num_iters(meta["config"]) != _without_num_iters(checkpoint.config_json(cfg)):
             raise ValueError(
                 f"checkpoint {os.fspath(path)!r} was written with another config; remove it or "
-                "pass the same config to continue"
+                "pass the same config (num_iters may differ) to continue"
             )
         state = checkpoint.load(path, state)
     done = int(np.max(np.asarray(state.iteration)))

@@ -203,3 +203,8 @@ def test_chunked_checkpointed_run_equals_uninterrupted(env, demos, tmp_path):
     other = apply_overrides(cfg, ["soil.steps=21"])
     with pytest.raises(ValueError, match="another config"):
         algos.train_resumable(other, algos.make_train_fns(other, env, demos), keys, path, chunk_iters=2, batched=True)
+    # a finished run is extended with a larger num_iters (the only key that may differ)
+    longer = apply_overrides(cfg, ["num_iters=6"])
+    state_c, hist_c = algos.train_resumable(longer, fns, keys, path, chunk_iters=2, batched=True)
+    assert len(hist_c) == 1 and checkpoint.read_metadata(path)["iteration"].tolist() == [6, 6]
+    assert np.asarray(state_c.iteration).tolist() == [6, 6]
