@@ -8,7 +8,7 @@
     state, metrics = jax.jit(train)(jax.random.key(0))
 """
 
-from algos.config import ALGOS, default_config
+from algos.config import ALGOS, default_config, validate
 from algos.train import TrainFns, TrainState, make_train, make_train_fns, print_progress, train_resumable
 
 __all__ = [
@@ -20,4 +20,5 @@ __all__ = [
     "make_train_fns",
     "print_progress",
     "train_resumable",
+    "validate",
 ]

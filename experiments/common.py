@@ -132,7 +132,25 @@ def make_config(task: str, obj: str, algo: str, preset: str = "cpu",
     for key in ("task", "obj", "algo", "preset"):
         if getattr(cfg, key) != locals()[key]:
             raise config_lib.ConfigError(f"{key} is set by the command line, not by an override")
+    _check_schedule(cfg)
     return cfg
+
+
+def _check_schedule(cfg: ExperimentConfig) -> None:
+    """Validates the trainer config and that the checkpoint chunks hold whole evaluation blocks,
+    before anything compiles (these errors would otherwise surface after the demos and the env)."""
+    import algos
+
+    try:
+        algos.validate(cfg.train)
+    except ValueError as e:
+        raise config_lib.ConfigError(f"train.{e}") from None
+    every, chunk = cfg.train.eval_every, cfg.run.chunk_iters
+    if chunk <= 0 or chunk % every:
+        raise config_lib.ConfigError(
+            f"run.chunk_iters ({chunk}) must be a positive multiple of train.eval_every ({every}): "
+            f"set train.eval_every to a divisor of run.chunk_iters or run.chunk_iters to a "
+            f"multiple of train.eval_every")
 
 
 def run_dir(cfg: ExperimentConfig) -> Path:
@@ -240,7 +258,11 @@ class MetricsLogger:
         done = it + 1 - self.start_iter
         rate = done * self.steps_per_iter / elapsed if elapsed > 0 else 0.0
         left = (self.total - it - 1) * elapsed / done if done else math.nan
-        ret = row.get("train/return", math.nan)
+        if "train/return" not in row:  # BC: no environment steps, report the fit instead
+            losses = "  ".join(f"{k} {v:.5f}" for k, v in row.items() if k.endswith("loss"))
+            print(f"iter {it + 1:5d}/{self.total}  {losses}  left {_fmt_time(left)}", flush=True)
+            return
+        ret = row["train/return"]
         succ = row.get("train/success", math.nan)
         print(f"iter {it + 1:5d}/{self.total}  return {ret:9.2f}  success {succ:5.2f}  "
               f"{rate:8.0f} env steps/s  left {_fmt_time(left)}", flush=True)

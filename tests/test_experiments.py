@@ -30,12 +30,17 @@ def test_config_resolves_for_every_object_and_algorithm(obj, algo):
 
 def test_overrides_and_bad_keys():
     cfg = common.make_config("relocate", "mug", "dapg", "cpu",
-                             ["train.num_iters=7", "env.object_scale=0.9", "run.seeds=(0,1,2)"])
-    assert cfg.train.num_iters == 7 and cfg.env.object_scale == 0.9 and cfg.run.seeds == (0, 1, 2)
+                             ["train.num_iters=70", "env.object_scale=0.9", "run.seeds=(0,1,2)"])
+    assert cfg.train.num_iters == 70 and cfg.env.object_scale == 0.9 and cfg.run.seeds == (0, 1, 2)
     with pytest.raises(ConfigError, match="num_iters"):
         common.make_config("relocate", "mug", "dapg", "cpu", ["train.num_iter=7"])
     with pytest.raises(ConfigError, match="preset"):
         common.make_config("relocate", "mug", "dapg", "fast")
+    # A schedule whose checkpoint chunks split an evaluation block fails before anything compiles.
+    with pytest.raises(ConfigError, match="chunk_iters .10. must be a positive multiple of train.eval_every .4."):
+        common.make_config("relocate", "mug", "bc", "cpu", ["train.eval_every=4"])
+    with pytest.raises(ConfigError, match="train.num_iters .25. must be a multiple of eval_every .10."):
+        common.make_config("relocate", "mug", "dapg", "cpu", ["train.num_iters=25"])
 
 
 @pytest.fixture(scope="module")
