@@ -469,26 +469,44 @@ def _reduced_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
     return cand[sel]
 
 
-def _box_sdf(p, prim: Primitive) -> np.ndarray:
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, np.asarray(prim.quat, float))
-    q = (p - np.asarray(prim.pos)) @ rot.reshape(3, 3)
-    d = np.abs(q) - np.asarray(prim.size)
-    return np.linalg.norm(np.maximum(d, 0), axis=-1) + np.minimum(d.max(-1), 0)
+@functools.lru_cache(maxsize=64)
+def _sdf_geometry(prims: tuple[Primitive, ...]):
+    """Stacked frames of the unparked boxes and capsules: ``(box pos [B, 3], rot [B, 3, 3],
+    half size [B, 3], capsule pos [C, 3], axis [C, 3], radius [C], half length [C])``."""
+    live = [p for p in prims if not p.parked]
+    if not live:
+        raise ValueError("every primitive is parked: the object has no collision surface")
+    rots = []
+    for p in live:
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, np.asarray(p.quat, float))
+        rots.append(rot.reshape(3, 3))
+    boxes = [k for k, p in enumerate(live) if p.type == "box"]
+    caps = [k for k, p in enumerate(live) if p.type != "box"]
+    def arr(idx, f, width):
+        return np.asarray([f(k) for k in idx], float).reshape(len(idx), width)
 
-
-def _capsule_sdf(p, prim: Primitive) -> np.ndarray:
-    axis = np.zeros(3)
-    mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), np.asarray(prim.quat, float))
-    rel = p - np.asarray(prim.pos)
-    t = np.clip(rel @ axis, -prim.size[1], prim.size[1])
-    return np.linalg.norm(rel - t[:, None] * axis, axis=-1) - prim.size[0]
+    return (arr(boxes, lambda k: live[k].pos, 3), arr(boxes, lambda k: rots[k], 9).reshape(-1, 3, 3),
+            arr(boxes, lambda k: live[k].size, 3),
+            arr(caps, lambda k: live[k].pos, 3), arr(caps, lambda k: rots[k][:, 2], 3),
+            arr(caps, lambda k: live[k].size[0], 1)[:, 0], arr(caps, lambda k: live[k].size[1], 1)[:, 0])
 
 
 def primitive_sdf(points: np.ndarray, prims: Sequence[Primitive]) -> np.ndarray:
     """Signed distance ``[N]`` of points ``[N, 3]`` to the union of primitives (parked skipped)."""
-    d = [(_box_sdf if p.type == "box" else _capsule_sdf)(points, p) for p in prims if not p.parked]
-    return np.min(d, axis=0)
+    bpos, brot, bsize, cpos, caxis, crad, chalf = _sdf_geometry(tuple(prims))
+    points = np.asarray(points, float)
+    d = np.full(points.shape[0], np.inf)
+    if len(bpos):  # box: distance in each box's frame
+        q = np.einsum("nbi,bij->nbj", points[:, None] - bpos[None], brot)
+        e = np.abs(q) - bsize[None]
+        d = np.minimum(d, (np.linalg.norm(np.maximum(e, 0.0), axis=-1)
+                           + np.minimum(e.max(-1), 0.0)).min(1))
+    if len(cpos):  # capsule: distance to the axis segment minus the radius
+        rel = points[:, None] - cpos[None]
+        t = np.clip(np.einsum("nci,ci->nc", rel, caxis), -chalf, chalf)
+        d = np.minimum(d, (np.linalg.norm(rel - t[..., None] * caxis, axis=-1) - crad).min(1))
+    return d
 
 
 @functools.lru_cache(maxsize=None)
@@ -500,7 +518,7 @@ def hull_parts(name: str) -> tuple[np.ndarray, ...]:
         return (_reduced_hull(v, HULL_MAX_VERTICES),)
     prims = [p for p in _PRIMITIVES[name] if not p.parked]
     # each mesh vertex goes to its nearest primitive; a group's vertices make one hull
-    label = np.argmin([(_box_sdf if p.type == "box" else _capsule_sdf)(v, p) for p in prims], 0)
+    label = np.argmin([primitive_sdf(v, (p,)) for p in prims], 0)
     return tuple(_reduced_hull(v[np.isin(label, g)], HULL_MAX_VERTICES) for g in groups)
 
 

@@ -73,7 +73,7 @@ class ExperimentConfig:
         return f"{self.task}-{self.obj}" if self.obj else self.task
 
 
-def preset_overrides(preset: str, algo: str) -> list[str]:
+def preset_overrides(preset: str, algo: str, task: str = "relocate") -> list[str]:
     """Schedules by preset (the same hyperparameters for every object).
 
     * ``paper``: the reference (200 trajectories x the env horizon per iteration, 2000
@@ -84,11 +84,17 @@ def preset_overrides(preset: str, algo: str) -> list[str]:
       DAPG seed measured 36 minutes at 2,600 env steps/s, RESULTS.md); DAPG starts from BC
       pre-training on the demos.
     * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
+
+    ``cpu`` and ``smoke`` run pour without noslip iterations: with 12 particles in the mug,
+    noslip 20 makes the pour step 3x slower (benchmarks/bench_env, batch 100: 923 against
+    2,819 env steps/s), and DexMV's released pour policy scores the same either way
+    (0.523 +- 0.024 against 0.517 +- 0.021 of the particles, BENCHMARKS.md).
     """
     if preset not in PRESETS:
         raise config_lib.ConfigError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
+    env = ["env.physics.noslip_iterations=0"] if task == "pour" and preset != "paper" else []
     if algo == "bc":
-        return {"paper": [], "cpu": ["train.num_iters=20", "train.eval_every=5"],
+        return env + {"paper": [], "cpu": ["train.num_iters=20", "train.eval_every=5"],
                 "smoke": ["train.num_iters=2", "train.eval_every=1", "train.eval_episodes=2",
                           "run.eval_episodes=4", "run.chunk_iters=1", "demos.num=4"]}[preset]
     common = {
@@ -110,7 +116,7 @@ def preset_overrides(preset: str, algo: str) -> list[str]:
         common += ["train.soil.buffer_size=200000"]
     if algo == "gail" and preset == "smoke":
         common += ["train.gail.steps=10"]
-    return common
+    return env + common
 
 
 def make_config(task: str, obj: str, algo: str, preset: str = "cpu",
@@ -127,7 +133,7 @@ def make_config(task: str, obj: str, algo: str, preset: str = "cpu",
     if algo == "soil":
         train_cfg = config_lib.apply_overrides(train_cfg, ["soil.lambda0=0.01", "soil.lambda1=0.99"])
     cfg = ExperimentConfig(task=task, obj=obj, algo=algo, preset=preset, env=env_cfg, train=train_cfg)
-    cfg = config_lib.apply_overrides(cfg, preset_overrides(preset, algo))
+    cfg = config_lib.apply_overrides(cfg, preset_overrides(preset, algo, task))
     cfg = config_lib.apply_overrides(cfg, list(overrides))
     for key in ("task", "obj", "algo", "preset"):
         if getattr(cfg, key) != locals()[key]:

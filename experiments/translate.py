@@ -412,7 +412,21 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     gc = cfg.grasp
     robot = get_robot(cfg.retarget.robot)
     space = joint_space(m, robot.joints, cfg.retarget.coupling_tol)
-    E, lower, upper = (np.asarray(x, np.float64) for x in (space.E, space.lower, space.upper))
+    # the joint space in numpy: the per-frame solves below call it thousands of times, where a
+    # jax dispatch per call would cost more than the kinematics
+    E, lower, upper, offset = (np.asarray(x, np.float64)
+                               for x in (space.E, space.lower, space.upper, space.offset))
+    E_pinv = np.linalg.pinv(E)
+
+    def to_q(z):
+        return offset + z @ E.T
+
+    def from_q(q):
+        return (q - offset) @ E_pinv.T
+
+    def project(q):
+        return to_q(np.clip(from_q(q), lower, upper))
+
     # hand joints (after the arm and WRJ1/WRJ0) and the arm's world-frame slides ARTx/y/z
     hand_vars = np.asarray([k >= 8 for k in space.free])
     slide_vars = np.asarray([k < 3 for k in space.free])
@@ -463,12 +477,12 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
         _set_object(m, d, pose, object_joint)
-        z = np.asarray(space.from_q(qt), np.float64)
+        z = from_q(qt)
         z0 = z.copy()
         reg = np.where(hand_vars, gc.joint_weight, gc.slide_weight)
 
         def residual(z):
-            d.qpos[:30] = np.asarray(space.to_q(z))
+            d.qpos[:30] = to_q(z)
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             tips = np.stack([d.site_xpos[s] for s in sites])
@@ -497,7 +511,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 z, r, J, cost, lam = z_new, r_new, J_new, cost_new, lam * 0.3
             else:
                 lam *= 10.0
-        return np.asarray(space.to_q(z))
+        return to_q(z)
 
     no_contact = np.zeros(5, bool)
     # the palm can only be cleared by moving the whole hand
@@ -513,7 +527,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             k = np.ones(5) / 5.0  # the corrections are smoothed so they add no jerk
             fix = np.stack([np.convolve(fix[:, j], k, mode="same") for j in range(fix.shape[1])], -1)
             fix[held[i] >= 1.0] = 0.0
-            out[i] = np.asarray(space.project(q[i] + fix))
+            out[i] = np.asarray(project(q[i] + fix))
         full = np.flatnonzero(held[i] >= 1.0)
         if full.size == 0:
             continue
@@ -521,7 +535,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         dq = solve(q[i, t], object_pose[i, t], contacts[i], moving, gc.grasp_iters) - q[i, t]
         dq[3:8] = 0.0
         on = held[i] > 0
-        out[i, on] = np.asarray(space.project(out[i, on] + held[i, on, None] * dq[None]))
+        out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))
     return out
 
 

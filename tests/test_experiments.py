@@ -28,6 +28,12 @@ def test_config_resolves_for_every_object_and_algorithm(obj, algo):
         assert (paper.train.soil.lambda0, paper.train.soil.lambda1) == (0.01, 0.99)
 
 
+def test_pour_presets_drop_noslip_except_paper():
+    for preset, want in (("cpu", 0), ("smoke", 0), ("paper", None)):
+        assert common.make_config("pour", None, "dapg", preset).env.physics.noslip_iterations == want
+    assert common.make_config("place_inside", None, "dapg", "cpu").env.physics.noslip_iterations is None
+
+
 def test_overrides_and_bad_keys():
     cfg = common.make_config("relocate", "mug", "dapg", "cpu",
                              ["train.num_iters=70", "env.object_scale=0.9", "run.seeds=(0,1,2)"])

@@ -408,3 +408,18 @@ def test_show_cli_renders_or_says_why(tmp_path):
         assert img.shape == (90, 360, 3) and img.std() > 5  # three views, not blank
     else:
         assert proc.returncode == 2 and "OpenGL" in proc.stderr, proc.stderr
+
+
+def test_primitive_sdf_of_a_box_and_a_capsule():
+    # a box rotated 90 deg about z (half extents 0.02 x 0.01 x 0.03 become 0.01 x 0.02 x 0.03)
+    # beside a capsule along x at x = 0.1 (radius 0.01, half length 0.02)
+    h = np.sqrt(0.5)
+    prims = [objects.Primitive("box", (0.02, 0.01, 0.03), (0.0, 0.0, 0.0), (h, 0.0, 0.0, h)),
+             objects.Primitive("capsule", (0.01, 0.02, 0.0), (0.1, 0.0, 0.0), (h, 0.0, h, 0.0)),
+             objects.Primitive("box", (0.001,) * 3, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), parked=True)]
+    points = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0], [0.0, 0.05, 0.0],
+                       [0.1, 0.0, 0.0], [0.15, 0.0, 0.0], [0.1, 0.03, 0.0]])
+    want = [-0.01, 0.01, 0.03, -0.01, 0.02, 0.02]
+    np.testing.assert_allclose(objects.primitive_sdf(points, prims), want, atol=1e-12)
+    with pytest.raises(ValueError, match="parked"):
+        objects.primitive_sdf(points, prims[2:])
