@@ -508,9 +508,15 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             z_new = np.clip(z + np.where(move, dz, 0.0), lower, upper)
             r_new, J_new, cost_new = residual(z_new)
             if cost_new < cost:
+                converged = cost - cost_new <= 1e-3 * cost
                 z, r, J, cost, lam = z_new, r_new, J_new, cost_new, lam * 0.3
             else:
                 lam *= 10.0
+                converged = lam > 1e4  # even a short gradient step no longer descends
+            # the budget is a cap: each residual is a collision pass, so stop once the cost
+            # improves by < 0.1 % (clamp, 30 demos: 12 % less snap time, gates within noise)
+            if converged:
+                break
         return to_q(z)
 
     no_contact = np.zeros(5, bool)
@@ -664,8 +670,10 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     q = np.array(q)
     prims = _collision_primitives(env, obj)
     contacts = grasp_contacts(m, kp, object_pose, held, prims, gc)
+    t_snap = time.perf_counter()
     if gc.snap:
         q = snap_fingertips(m, q, object_pose, held, contacts, prims, cfg, rules.object_joint)
+    t_snap = time.perf_counter() - t_snap
     t_retarget = time.perf_counter() - t0
     base = np.asarray(m.qpos0, np.float32)
     actions, qpos, qvel, qacc, ainfo = pipeline.estimate_actions(env.unwrapped.mjx_compatible_model(), q, demos.fps, mask=mask,
@@ -731,7 +739,7 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         "limit_hit_fraction": float(np.mean(np.asarray(solve_info.limit_hits)[mask > 0] > 0)),
         "clipped_action_fraction": clip_fraction,
         "contact_fingers_mean": float(contacts.sum(1).mean()),
-        "retarget_seconds": t_retarget, "total_seconds": time.perf_counter() - t0,
+        "retarget_seconds": t_retarget, "snap_seconds": t_snap, "total_seconds": time.perf_counter() - t0,
     }
     summary.update(replay_report(env, dataset, obj_adr))
     summary.update(contact_report(env, obj, dataset, rules.object_body, obj_adr))
