@@ -341,12 +341,31 @@ def plot_learning_curve(directory: Path, title: str) -> Path | None:
     return path
 
 
+# The paper's metric per task: relocate reports the success rate; pour and place inside the
+# mean final task score in % (particles in the tank, the banana's inside fraction).
+TASK_METRIC = {"relocate": "success", "pour": "score", "place_inside": "score"}
+METRIC_LABELS = {"success": "success rate", "score": "task score (%)"}
+
+
+def metric_per_seed(summary: Mapping[str, Any], metric: str) -> list[float]:
+    """Per-seed values of ``metric`` ("success" or "score") from a run's ``eval.json`` summary."""
+    if metric == "success":
+        return list(summary["success_per_seed"])
+    per_seed = summary.get("metrics_per_seed", {}).get(metric)
+    if per_seed is None:
+        raise KeyError(f"eval.json of {summary.get('env')!r} has no per-seed {metric!r} (written before "
+                       f"it was recorded): rerun the run's command; it resumes, trains nothing "
+                       f"and evaluates again")
+    return list(per_seed)
+
+
 def results_table(rows: Mapping[str, Mapping[str, tuple[float, float, int]]], columns: Sequence[str],
-                  *, caption: str = "") -> str:
-    """A markdown table in the paper's layout: rows algorithms, columns objects.
+                  *, caption: str = "", percent: bool = False) -> str:
+    """A markdown table in the paper's layout: rows algorithms, columns objects (or tasks).
 
     Args:
       rows: ``{algo: {column: (mean, std, n_seeds)}}``.
+      percent: print the values x 100 with one decimal (the paper's pour / place-inside scores).
     """
     order = [a for a in ("soil", "gail", "dapg", "trpo", "bc") if a in rows]
     lines = ["| Model | " + " | ".join(columns) + " |", "|---" * (len(columns) + 1) + "|"]
@@ -355,7 +374,8 @@ def results_table(rows: Mapping[str, Mapping[str, tuple[float, float, int]]], co
         for col in columns:
             if col in rows[algo]:
                 mean, std, n = rows[algo][col]
-                cells.append(f"{mean:.2f}±{std:.2f} ({n})")
+                cells.append(f"{100 * mean:.1f}±{100 * std:.1f} ({n})" if percent
+                             else f"{mean:.2f}±{std:.2f} ({n})")
             else:
                 cells.append("-")
         lines.append(f"| {ROW_LABELS.get(algo, algo)} | " + " | ".join(cells) + " |")

@@ -78,10 +78,12 @@ def run(cfg: common.ExperimentConfig) -> dict:
     save_policies(cfg, state, directory)
     summary["train_seconds_this_call"] = train_seconds
     common.write_json(directory / "eval.json", summary)
+    metric = common.TASK_METRIC[cfg.task]
+    per_seed = common.metric_per_seed(summary, metric)
     table = common.results_table(
-        {cfg.algo: {cfg.obj or cfg.task: (summary["success_mean"], summary["success_std"], len(cfg.run.seeds))}},
-        [cfg.obj or cfg.task],
-        caption=f"success rate over {cfg.run.eval_episodes} deterministic episodes x "
+        {cfg.algo: {cfg.obj or cfg.task: (float(np.mean(per_seed)), float(np.std(per_seed)), len(per_seed))}},
+        [cfg.obj or cfg.task], percent=metric != "success",
+        caption=f"{common.METRIC_LABELS[metric]} over {cfg.run.eval_episodes} deterministic episodes x "
                 f"{len(cfg.run.seeds)} seed(s); demos: {cfg.demos.source} ({cfg.demos.noise})",
     )
     (directory / "results.md").write_text(table + "\n")
@@ -129,6 +131,7 @@ def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) ->
         "episodes_per_seed": cfg.run.eval_episodes, "success_per_seed": per_seed,
         "success_mean": float(np.mean(per_seed)), "success_std": float(np.std(per_seed)),
         "metrics": {k: float(np.mean(v)) for k, v in metric_means.items()},
+        "metrics_per_seed": metric_means,
         "iterations": int(np.max(np.asarray(state.iteration))),
         "demos": cfg.demos.source,
     }

@@ -5,11 +5,13 @@
     python -m experiments.sweep --objs mug tomato_soup_can --algos dapg trpo --seeds 0 1 2
     python -m experiments.sweep --objs mug --algos dapg --seeds 0 1 --preset smoke train.num_iters=4
     python -m experiments.sweep --objs mug tomato_soup_can --algos dapg trpo --aggregate-only
+    python -m experiments.sweep --task pour_place --algos soil dapg trpo --seeds 0 1
 
 Seeds of one (object, algorithm) cell run vmapped in one XLA program; cells run one after the
 other, each in its own run directory (so a killed sweep resumes cell by cell). The aggregate,
-mean +- std over seeds of the final success rate, is written to ``<out>/sweep-<preset>.md`` in
-the paper's layout (rows SOIL, GAIL+, DAPG, RL; columns the objects).
+mean +- std over seeds of the final success rate (pour and place inside: of the task score in
+%, as the paper reports them), is written to ``<out>/sweep-<task>-<preset>.md`` in the paper's
+layout (rows SOIL, GAIL+, DAPG, RL; columns the objects, or pour and place inside).
 """
 
 from __future__ import annotations
@@ -25,16 +27,20 @@ from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def aggregate(run_dirs: dict[tuple[str, str], Path], objs, caption: str = "") -> str:
+def aggregate(run_dirs: dict[tuple[str, str], Path], columns, metric: str = "success",
+              caption: str = "") -> str:
+    """The paper's table from the runs' ``eval.json``: ``run_dirs`` maps (column, algo) to a run
+    directory (columns: relocate objects, or the tasks pour / place_inside); cells whose run has
+    not finished are left out."""
     rows: dict[str, dict[str, tuple[float, float, int]]] = {}
-    for (obj, algo), directory in run_dirs.items():
+    for (col, algo), directory in run_dirs.items():
         path = directory / "eval.json"
         if not path.exists():
             continue
         ev = json.loads(path.read_text())
-        per_seed = np.asarray(ev["success_per_seed"], float)
-        rows.setdefault(algo, {})[obj] = (float(per_seed.mean()), float(per_seed.std()), len(per_seed))
-    return common.results_table(rows, list(objs), caption=caption)
+        per_seed = np.asarray(common.metric_per_seed(ev, metric), float)
+        rows.setdefault(algo, {})[col] = (float(per_seed.mean()), float(per_seed.std()), len(per_seed))
+    return common.results_table(rows, list(columns), caption=caption, percent=metric != "success")
 
 
 def main(argv=None) -> str:
@@ -42,7 +48,8 @@ def main(argv=None) -> str:
 
     p = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="relocate", choices=["relocate"])
+    p.add_argument("--task", default="relocate", choices=["relocate", "pour_place"],
+                   help="relocate (columns: --objs) or pour_place (columns: pour, place_inside)")
     p.add_argument("--objs", nargs="+", default=list(RELOCATE_OBJECTS), choices=list(RELOCATE_OBJECTS))
     p.add_argument("--algos", nargs="+", default=["soil", "gail", "dapg", "trpo"], choices=list(algos.ALGOS))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -53,21 +60,26 @@ def main(argv=None) -> str:
     p.add_argument("overrides", nargs="*", help="key.sub=value overrides for every cell")
     args = p.parse_args(argv)
     run_dirs = {}
-    for obj in args.objs:
+    cells = ([("relocate", obj) for obj in args.objs] if args.task == "relocate"
+             else [("pour", None), ("place_inside", None)])
+    for task, obj in cells:
         for algo in args.algos:
             ov = [f"run.out_dir={args.out}", f"run.seeds={tuple(args.seeds)}"]
             if args.demos:
                 ov.append(f"demos.source={args.demos}")
-            cfg = common.make_config(args.task, obj, algo, args.preset, ov + list(args.overrides))
-            run_dirs[(obj, algo)] = common.run_dir(cfg)
+            cfg = common.make_config(task, obj, algo, args.preset, ov + list(args.overrides))
+            run_dirs[(obj or task, algo)] = common.run_dir(cfg)
             if not args.aggregate_only:
                 from experiments import runner
 
                 print(f"=== {cfg.env_name} {algo} seeds {args.seeds} ({args.preset})", flush=True)
                 runner.run(cfg)
-    caption = (f"{args.task}: success rate, mean ± std over seeds (number of seeds), "
-               f"preset {args.preset}; each seed evaluated on its run's deterministic episodes")
-    table = aggregate(run_dirs, args.objs, caption)
+    metric = common.TASK_METRIC[cells[0][0]]
+    caption = (f"{args.task}: {common.METRIC_LABELS[metric]}, mean ± std "
+               f"over seeds (number of seeds), preset {args.preset}; each seed evaluated on its "
+               f"run's deterministic episodes")
+    columns = [obj or task for task, obj in cells]
+    table = aggregate(run_dirs, columns, metric, caption)
     out = Path(args.out) / f"sweep-{args.task}-{args.preset}.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(table + "\n")

@@ -99,6 +99,12 @@ def test_pour_and_place_smoke_runs(task, tmp_path):
     cli = importlib.import_module(f"experiments.{task}")
     summary = cli.main(["--algo", "trpo", "--preset", "smoke", "--out", str(tmp_path), "run.video=false"])
     assert summary["env"] == task and summary["iterations"] == 2
+    # the run's table reports the task score in %, as the paper's pour / place-inside tables do
+    score = summary["metrics_per_seed"]["score"]
+    assert len(score) == 1 and 0.0 <= score[0] <= 1.0
+    results = (tmp_path / f"{task}-trpo-smoke" / "results.md").read_text()
+    assert "| RL (TRPO) |" in results and "task score (%)" in results
+    assert f"{100 * score[0]:.1f}±0.0 (1)" in results
     assert "score" in summary["metrics"] and 0.0 <= summary["metrics"]["score"] <= 1.0
     if task == "place_inside":  # demo-based algorithms translate the task's synthetic demos
         summary = cli.main(["--algo", "dapg", "--preset", "smoke", "--out", str(tmp_path), "run.video=false",
@@ -106,3 +112,31 @@ def test_pour_and_place_smoke_runs(task, tmp_path):
         assert summary["iterations"] == 2 and np.isfinite(summary["metrics"]["score"])
         demos = np.load(tmp_path / "place_inside-dapg-smoke" / "demos.npz")
         assert demos["actions"].shape[:2] == (2, 50) and str(demos["task"]) == "place_inside"
+
+
+def test_sweep_aggregates_the_papers_tables(tmp_path):
+    from experiments import sweep
+
+    def write(name, success, score=None):
+        ev = {"env": name, "success_per_seed": success}
+        if score is not None:
+            ev["metrics_per_seed"] = {"score": score}
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "eval.json").write_text(json.dumps(ev))
+
+    write("relocate-mug-dapg-cpu", [1.0, 0.5])
+    write("relocate-tomato_soup_can-trpo-cpu", [0.25])
+    table = sweep.main(["--objs", "mug", "tomato_soup_can", "--algos", "dapg", "trpo",
+                        "--aggregate-only", "--out", str(tmp_path)])
+    assert "| DAPG | 0.75±0.25 (2) | - |" in table and "| RL (TRPO) | - | 0.25±0.00 (1) |" in table
+    assert (tmp_path / "sweep-relocate-cpu.md").read_text().strip() == table
+    # pour and place inside report the mean task score in %, as the paper does
+    write("pour-dapg-cpu", [0.0, 1.0], score=[0.2, 0.3])
+    write("place_inside-dapg-cpu", [0.0], score=[0.125])
+    write("place_inside-soil-cpu", [1.0])  # written before per-seed scores were recorded
+    with pytest.raises(KeyError, match="rerun the run's command"):
+        sweep.main(["--task", "pour_place", "--algos", "soil", "dapg", "--aggregate-only",
+                    "--out", str(tmp_path)])
+    table = sweep.main(["--task", "pour_place", "--algos", "dapg", "--aggregate-only", "--out", str(tmp_path)])
+    assert "| Model | pour | place_inside |" in table
+    assert "| DAPG | 25.0±5.0 (2) | 12.5±0.0 (1) |" in table and "task score (%)" in table
