@@ -483,6 +483,7 @@ def _sdf_geometry(prims: tuple[Primitive, ...]):
         rots.append(rot.reshape(3, 3))
     boxes = [k for k, p in enumerate(live) if p.type == "box"]
     caps = [k for k, p in enumerate(live) if p.type != "box"]
+
     def arr(idx, f, width):
         return np.asarray([f(k) for k in idx], float).reshape(len(idx), width)
 
