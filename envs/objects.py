@@ -476,21 +476,21 @@ def _sdf_geometry(prims: tuple[Primitive, ...]):
     live = [p for p in prims if not p.parked]
     if not live:
         raise ValueError("every primitive is parked: the object has no collision surface")
-    rots = []
-    for p in live:
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, np.asarray(p.quat, float))
-        rots.append(rot.reshape(3, 3))
-    boxes = [k for k, p in enumerate(live) if p.type == "box"]
-    caps = [k for k, p in enumerate(live) if p.type != "box"]
+    def rot(p):
+        m = np.zeros(9)
+        mujoco.mju_quat2Mat(m, np.asarray(p.quat, float))
+        return m.reshape(3, 3)
 
-    def arr(idx, f, width):
-        return np.asarray([f(k) for k in idx], float).reshape(len(idx), width)
-
-    return (arr(boxes, lambda k: live[k].pos, 3), arr(boxes, lambda k: rots[k], 9).reshape(-1, 3, 3),
-            arr(boxes, lambda k: live[k].size, 3),
-            arr(caps, lambda k: live[k].pos, 3), arr(caps, lambda k: rots[k][:, 2], 3),
-            arr(caps, lambda k: live[k].size[0], 1)[:, 0], arr(caps, lambda k: live[k].size[1], 1)[:, 0])
+    boxes = [p for p in live if p.type == "box"]
+    caps = [p for p in live if p.type != "box"]
+    # reshape keeps the trailing sizes when a kind is absent (the arrays are then empty)
+    return (np.asarray([p.pos for p in boxes], float).reshape(-1, 3),
+            np.asarray([rot(p) for p in boxes], float).reshape(-1, 3, 3),
+            np.asarray([p.size for p in boxes], float).reshape(-1, 3),
+            np.asarray([p.pos for p in caps], float).reshape(-1, 3),
+            np.asarray([rot(p)[:, 2] for p in caps], float).reshape(-1, 3),
+            np.asarray([p.size[0] for p in caps], float),
+            np.asarray([p.size[1] for p in caps], float))
 
 
 def primitive_sdf(points: np.ndarray, prims: Sequence[Primitive]) -> np.ndarray:
