@@ -359,6 +359,12 @@ def metric_per_seed(summary: Mapping[str, Any], metric: str) -> list[float]:
     return list(per_seed)
 
 
+def seed_cell(per_seed: Sequence[float]) -> tuple[float, float, int]:
+    """A table cell's ``(mean, std, number of seeds)`` of per-seed values."""
+    values = np.asarray(per_seed, float)
+    return float(values.mean()), float(values.std()), len(values)
+
+
 def results_table(rows: Mapping[str, Mapping[str, tuple[float, float, int]]], columns: Sequence[str],
                   *, caption: str = "", percent: bool = False) -> str:
     """A markdown table in the paper's layout: rows algorithms, columns objects (or tasks).

@@ -79,9 +79,8 @@ def run(cfg: common.ExperimentConfig) -> dict:
     summary["train_seconds_this_call"] = train_seconds
     common.write_json(directory / "eval.json", summary)
     metric = common.TASK_METRIC[cfg.task]
-    per_seed = common.metric_per_seed(summary, metric)
     table = common.results_table(
-        {cfg.algo: {cfg.obj or cfg.task: (float(np.mean(per_seed)), float(np.std(per_seed)), len(per_seed))}},
+        {cfg.algo: {cfg.obj or cfg.task: common.seed_cell(common.metric_per_seed(summary, metric))}},
         [cfg.obj or cfg.task], percent=metric != "success",
         caption=f"{common.METRIC_LABELS[metric]} over {cfg.run.eval_episodes} deterministic episodes x "
                 f"{len(cfg.run.seeds)} seed(s); demos: {cfg.demos.source} ({cfg.demos.noise})",

@@ -21,8 +21,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from envs import RELOCATE_OBJECTS
 from experiments import common
 
@@ -38,8 +36,7 @@ def aggregate(run_dirs: dict[tuple[str, str], Path], columns, metric: str = "suc
         if not path.exists():
             continue
         ev = json.loads(path.read_text())
-        per_seed = np.asarray(common.metric_per_seed(ev, metric), float)
-        rows.setdefault(algo, {})[col] = (float(per_seed.mean()), float(per_seed.std()), len(per_seed))
+        rows.setdefault(algo, {})[col] = common.seed_cell(common.metric_per_seed(ev, metric))
     return common.results_table(rows, list(columns), caption=caption, percent=metric != "success")
 
 
