@@ -64,6 +64,10 @@ class GraspConfig:
         replace the hand keypoints by their mean in the object frame (mapped by each frame's
         object pose): a held object moves rigidly with the hand, so this averages the
         hand-pose noise over the hold.
+      settle: with ``stabilize``, put that rest pose onto the table (:func:`table_rest`): the
+        measured one is a few mm inside or above it.
+      settle_tilt_deg: the rest pose's tilt is removed when it is within this of the model's
+        rest orientation (a larger tilt is kept: the object rests on another face).
       hold_threshold: object displacement from its start (m) that marks it as held.
       ramp_frames: video frames before the hold over which the object-aware terms fade in.
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
@@ -95,6 +99,8 @@ class GraspConfig:
     """
 
     stabilize: bool = True
+    settle: bool = True
+    settle_tilt_deg: float = 10.0
     hold_threshold: float = 0.015
     ramp_frames: int = 6
     snap: bool = True
@@ -267,14 +273,15 @@ def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ra
 
 
 def rest_object(object_pose: np.ndarray, held: np.ndarray, mask: np.ndarray | None = None,
-                release: bool = False) -> np.ndarray:
+                release: bool = False, settle=None) -> np.ndarray:
     """Object poses ``[N, T, 4, 4]`` with one rest pose before the object is picked up.
 
     Until the hold, the object stands still: its measured poses are replaced by their mean
     (rotation re-orthonormalised), so the noise does not make it jitter or hover on the table;
     over the ramp frames the pose blends into the measured one (positions linearly, rotation
-    switching halfway). With ``release`` the valid frames after the hold (``mask [N, T]``) rest
-    at their mean pose the same way.
+    switching halfway). ``settle`` (``[4, 4] -> [4, 4]``, e.g. :func:`table_rest`) maps that
+    first rest pose onto a physical one. With ``release`` the valid frames after the hold
+    (``mask [N, T]``) rest at their mean pose the same way.
     """
     out = object_pose.copy()
     T = object_pose.shape[1]
@@ -298,10 +305,12 @@ def rest_object(object_pose: np.ndarray, held: np.ndarray, mask: np.ndarray | No
         if release:
             after = np.arange(on[-1] + 1, T)
             segments.append((after[valid[i, after]], on[on > last_full]))
-        for frames, ramp in segments:
+        for k, (frames, ramp) in enumerate(segments):
             if frames.size == 0:
                 continue
             rest = mean_pose(i, frames)
+            if k == 0 and settle is not None:
+                rest = settle(rest)
             out[i, frames] = rest
             for t in ramp:
                 w = held[i, t]
@@ -309,6 +318,47 @@ def rest_object(object_pose: np.ndarray, held: np.ndarray, mask: np.ndarray | No
                 if w < 0.5:
                     out[i, t, :3, :3] = rest[:3, :3]
     return out
+
+
+def table_rest(m, object_joint: str, max_tilt_deg: float):
+    """A map of a measured rest pose ``[4, 4]`` onto the table: ``settle(pose) -> pose``.
+
+    The pose estimate of an object standing on the table is off by a few mm and degrees
+    (sugar box, 2 cameras + post-processing: 4.7 mm inside the table to 9.8 mm above it, tilts
+    up to 6 deg), and a simulated object started there pops out of the table or rocks, which
+    topples the tall ones before the hand arrives. Within ``max_tilt_deg`` of the model's rest
+    orientation (``qpos0``, DexMV's YCB orientation) the tilt is removed and the yaw about z
+    kept; the height then puts the object's collision geoms onto the ``table_top`` geom
+    (MuJoCo's geom distance).
+    """
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    adr = m.jnt_qposadr[m.joint(object_joint).id]
+    body = m.jnt_bodyid[m.joint(object_joint).id]
+    upright = Rotation.from_quat(np.asarray(m.qpos0[adr + 3:adr + 7])[[1, 2, 3, 0]]).as_matrix()
+    table = m.geom("table_top").id
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body and (m.geom_contype[g] or m.geom_conaffinity[g])]
+    d = mujoco.MjData(m)
+    lift = 0.5  # measured from above the table, where every geom is clear of it
+
+    def settle(pose: np.ndarray) -> np.ndarray:
+        out = pose.copy()
+        M = upright @ pose[:3, :3].T
+        yaw = np.arctan2(M[0, 1] - M[1, 0], M[0, 0] + M[1, 1])
+        level = Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ upright
+        tilt = np.degrees(np.arccos(np.clip((np.trace(level.T @ pose[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+        if tilt <= max_tilt_deg:
+            out[:3, :3] = level
+        probe = out.copy()
+        probe[2, 3] = lift
+        _set_object(m, d, probe, object_joint)
+        mujoco.mj_kinematics(m, d)
+        gap = min(mujoco.mj_geomDistance(m, d, g, table, 2 * lift, None) for g in geoms)
+        out[2, 3] = lift - gap
+        return out
+
+    return settle
 
 
 def stabilize_grasp(kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -662,7 +712,8 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     gc = cfg.grasp
     held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames, release=rules.release)
     if gc.stabilize:
-        object_pose = rest_object(object_pose, held, mask, release=rules.release)
+        settle = table_rest(m, rules.object_joint, gc.settle_tilt_deg) if gc.settle else None
+        object_pose = rest_object(object_pose, held, mask, release=rules.release, settle=settle)
         kp = stabilize_grasp(kp, object_pose, held)
     jf = None if demos.joint_frames is None else np.asarray(demos.joint_frames)
     q, solve_info = pipeline.retarget_batch(m, kp, has_wrist=True, joint_frames=jf, mask=mask,

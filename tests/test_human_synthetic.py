@@ -90,8 +90,12 @@ def test_relocate_ends_at_its_goal_with_goals_in_dexmvs_ranges(relocate):
         start = np.asarray(demo.object_pose[:, 0, :3, 3])
         np.testing.assert_allclose(start[:, 2], objects.YCB_SIZE[obj][2] * 0.8 / 2, atol=1e-6)
         assert np.abs(start[:, 0] + 0.06).max() <= 0.011 and np.abs(start[:, 1]).max() <= 0.04
+        # the hand starts at rest, above the object (the robot's longer fingers hang below it)
         wrist0 = np.asarray(demo.keypoints[:, 0, 0])
-        assert np.abs(wrist0 - [0.0, -0.2, 0.15]).max() <= 0.031
+        top = objects.YCB_SIZE[obj][2] * 0.8
+        z0 = max(0.15, top + synthetic.START_CLEARANCE)
+        assert np.abs(wrist0 - [0.0, -0.2, z0]).max() <= 0.031, obj
+        assert (np.asarray(demo.keypoints[:, 0, :, 2]).min(axis=-1) > top).all(), obj
 
 
 def _hand_clearance(demo, info, b, t):

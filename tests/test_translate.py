@@ -192,6 +192,43 @@ def test_held_weights_release():
     assert np.ptp(rest[0, 22:, 2, 3]) == 0.0  # after the release the object rests at one pose
 
 
+def test_table_rest_puts_the_object_onto_the_table():
+    """A measured rest pose 4 mm inside the table and tilted 3 deg stands upright on it; a
+    pose 30 deg off keeps its tilt (the object rests on another face)."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    from experiments import translate as tr
+
+    env = _CACHE.get(("env", "sugar_box"))
+    if env is None:
+        import envs
+
+        env = _CACHE[("env", "sugar_box")] = envs.make("relocate-sugar_box")
+    m = env.mj_model
+    settle = tr.table_rest(m, "object_joint", max_tilt_deg=10.0)
+    upright = Rotation.from_quat(np.asarray(m.qpos0[33:37])[[1, 2, 3, 0]])
+    yaw = Rotation.from_rotvec([0.0, 0.0, 0.4])
+    half = objects.object_info("sugar_box").size[2] * 0.8 / 2
+    pose = np.eye(4)
+    pose[:3, 3] = (-0.06, 0.01, half - 0.004)
+    pose[:3, :3] = (Rotation.from_rotvec([np.radians(3.0), 0.0, 0.0]) * yaw * upright).as_matrix()
+    out = settle(pose)
+    np.testing.assert_allclose(out[:3, :3], (yaw * upright).as_matrix(), atol=1e-9)
+    np.testing.assert_allclose(out[:2, 3], pose[:2, 3])
+    assert abs(out[2, 3] - half) < 0.003  # the collision boxes' half height
+    d = mujoco.MjData(m)
+    tr._set_object(m, d, out, "object_joint")
+    mujoco.mj_kinematics(m, d)
+    body = m.body("object").id
+    gaps = [mujoco.mj_geomDistance(m, d, g, m.geom("table_top").id, 1.0, None)
+            for g in range(m.ngeom) if m.geom_bodyid[g] == body and m.geom_contype[g]]
+    assert abs(min(gaps)) < 1e-6
+    on_side = pose.copy()
+    on_side[:3, :3] = (Rotation.from_rotvec([np.radians(30.0), 0.0, 0.0]) * upright).as_matrix()
+    np.testing.assert_allclose(settle(on_side)[:3, :3], on_side[:3, :3])
+
+
 def test_task_rules_errors():
     from experiments import translate as tr
 

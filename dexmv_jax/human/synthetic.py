@@ -81,7 +81,7 @@ class SynthConfig:
       speed: multiplies every segment's duration range's inverse (1 = human-like pace).
       hand_scale_std: per-subject global hand-size std (relative).
       finger_scale_std: per-finger length std (relative).
-      start_jitter: half-range (m) of the hand's start position around (0, -0.2, 0.15).
+      start_jitter: half-range (m) of the hand's start position (see ``_start_pose``).
       palm_gap: clearance between the palm surface and the object at the grasp, m.
       joint_radius: finger half-thickness at the joints (contact clearance), m at scale 1.
       tip_radius: clearance of the fingertip keypoint from the surface at contact, m at scale 1.
@@ -458,9 +458,19 @@ def _grasp_durations(keys, speed) -> list:
 # ---------------------------------------------------------------------------------------------
 
 
-def _start_pose(key, cfg: SynthConfig) -> jax.Array:
+# Height of the hand's start above the object's top (m). The relaxed robot fingers hang about
+# 7 cm below the palm and reach past the human ones, so a start at the robot's rest height
+# (z = 0.15) puts them into a tall object (sugar box 14 cm, mustard bottle 15 cm, soup can 8 cm)
+# before the reach has begun: the replayed approach knocks it over.
+START_CLEARANCE = 0.12
+
+
+def _start_pose(key, cfg: SynthConfig, object_top: jax.Array | float = 0.0) -> jax.Array:
+    """The hand at rest before the reach: palm down near (0, -0.2, 0.15), and at least
+    :data:`START_CLEARANCE` above ``object_top`` (m)."""
     k1, k2 = jax.random.split(key)
-    p = jnp.array([0.0, -0.2, 0.15]) + _u(k1, -cfg.start_jitter, cfg.start_jitter, (3,))
+    z = jnp.maximum(0.15, object_top + START_CLEARANCE)
+    p = jnp.array([0.0, -0.2, 0.0]).at[2].set(z) + _u(k1, -cfg.start_jitter, cfg.start_jitter, (3,))
     R = _small_rotation(k2, 10.0) @ jnp.asarray(R_PALM_DOWN, jnp.float32)
     return rotations.se3(R, p)
 
@@ -530,7 +540,7 @@ def _relocate_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     obj_pos = jnp.array([-0.06 + _u(ks[0], -0.01, 0.01), _u(ks[1], -0.04, 0.04), 0.5 * obj.size[2]])
     obj0 = rotations.se3(R0, obj_pos)
     goal = jnp.array([_u(ks[2], -0.30, 0.10), _u(ks[3], -0.15, 0.15), _u(ks[4], 0.15, 0.25)])
-    start = _start_pose(ks[5], cfg)
+    start = _start_pose(ks[5], cfg, obj.size[2])
     pre, grasp, pre_a, closed, tip_clear = _grasp(ks[6], obj, obj0, bone_lengths, cfg)
     lift = _translate(grasp, jnp.array([0.0, 0.0, _u(ks[7], 0.05, 0.09)]))
     obj_goal = rotations.se3(R0, goal)
@@ -565,7 +575,7 @@ def _pour_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     tank = np.asarray(POUR_TANK_POS)
     site = jnp.array([tank[0] + 0.05, tank[1], POUR_TANK_SIZE[2] + 0.12])
     site = site + _u(ks[2], -0.015, 0.015, (3,))
-    start = _start_pose(ks[3], cfg)
+    start = _start_pose(ks[3], cfg, obj.size[2])
     pre, grasp, pre_a, closed, tip_clear = _grasp(ks[4], obj, obj0, bone_lengths, cfg)
     lift = _translate(grasp, jnp.array([0.0, 0.0, _u(ks[5], 0.06, 0.1)]))
     over = obj0.at[:3, 3].set(site)
@@ -593,7 +603,7 @@ def _place_script(key, obj: ObjectParams, cfg: SynthConfig, bone_lengths):
     obj_pos = jnp.array([_u(ks[0], -0.05, 0.05), 0.1 + _u(ks[1], 0.0, 0.05), 0.5 * obj.size[2]])
     obj0 = rotations.se3(R0, obj_pos)
     mug_top = objects.YCB_SIZE["mug"][2] * cfg.place_mug_scale
-    start = _start_pose(ks[2], cfg)
+    start = _start_pose(ks[2], cfg, obj.size[2])
     # Grip the end that stays up (world -x: supination turns it to +z), above the mug's rim.
     half_len = 0.5 * obj.size[1]
     aim_off = jnp.array([-0.55, 0.0, 0.0]) * half_len
