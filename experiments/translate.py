@@ -10,7 +10,7 @@
 
 Pipeline: human demos (synthetic generator, or a DexMV-format directory, cleaned and brought into
 the table frame; gaps filled, hand and object low-pass filtered) -> object-aware grasp
-stabilisation (the object rests at one pose until it is picked up, the hand is rigid on it
+stabilisation (the object rests at one pose on the table until it is picked up, the hand is rigid on it
 while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the robot hand is
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
 others kept off it, and the palm and phalanges pushed out of the object and the table) ->
@@ -66,8 +66,12 @@ class GraspConfig:
         hand-pose noise over the hold.
       settle: with ``stabilize``, put that rest pose onto the table (:func:`table_rest`): the
         measured one is a few mm inside or above it.
-      settle_tilt_deg: the rest pose's tilt is removed when it is within this of the model's
-        rest orientation (a larger tilt is kept: the object rests on another face).
+      settle_tilt_deg: the rest pose's tilt is also removed when it is within this of the
+        model's rest orientation (a larger tilt is kept: the object rests on another face).
+        The hold keeps the measured poses, so levelling the rest pose moves a long object's
+        ends against the grasp: 100 demos, 10 deg against 0 (the height alone): large clamp
+        replay lift 46 against 52 %, finger RMSE 0.070 against 0.065; mug 63 against 54 %;
+        sugar box 9 % both (BENCHMARKS.md).
       hold_threshold: object displacement from its start (m) that marks it as held.
       ramp_frames: video frames before the hold over which the object-aware terms fade in.
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
@@ -328,8 +332,8 @@ def table_rest(m, object_joint: str, max_tilt_deg: float):
     up to 6 deg), and a simulated object started there pops out of the table or rocks, which
     topples the tall ones before the hand arrives. Within ``max_tilt_deg`` of the model's rest
     orientation (``qpos0``, DexMV's YCB orientation) the tilt is removed and the yaw about z
-    kept; the height then puts the object's collision geoms onto the ``table_top`` geom
-    (MuJoCo's geom distance).
+    kept (0 keeps the measured rotation); the height then puts the object's collision geoms
+    onto the ``table_top`` geom (MuJoCo's geom distance).
     """
     import mujoco
     from scipy.spatial.transform import Rotation
