@@ -21,7 +21,8 @@ grasps of the thin sugar box (0.16), the flat large clamp (0.08) and the banana 
 hand outside the object but mostly touch it with phalanges, not fingertips.
 
 World frame (the table frame, z up, table top z = 0): the hand starts near the robot's rest
-palm (0, -0.2, 0.15), objects stand near the origin, the hand comes from -y.
+palm (0, -0.2, 0.15), raised above tall objects (``START_CLEARANCE``), objects stand near the
+origin, the hand comes from -y.
 
 ``generate(task, obj, n, key, noise=...)`` returns a batch of ``n`` demos; everything runs in one
 jitted, vmapped program, deterministic in ``key``.
