@@ -14,16 +14,23 @@ NUM = 3  # demos per object: enough for the gates' means, small enough for CI
 _CACHE: dict = {}
 
 
+def _env(obj: str):
+    """The relocate env of ``obj``, built once for the module."""
+    import envs
+
+    if ("env", obj) not in _CACHE:
+        _CACHE[("env", obj)] = envs.make(f"relocate-{obj}")
+    return _CACHE[("env", obj)]
+
+
 def _translate(obj: str, overrides: tuple[str, ...] = ()):
     """(env, dataset, summary) of NUM synthetic demos, cached for the module."""
-    import envs
     from dexmv_jax import config as config_lib
     from experiments import translate as tr
 
     key = (obj, overrides)
     if key not in _CACHE:
-        env = _CACHE.get(("env", obj)) or envs.make(f"relocate-{obj}")
-        _CACHE[("env", obj)] = env
+        env = _env(obj)
         cfg = config_lib.apply_overrides(tr.default_config(), list(overrides))
         dataset, summary = tr.translate("relocate", obj, "synthetic", env=env, num=NUM, seed=0, cfg=cfg)
         _CACHE[key] = (env, dataset, summary)
@@ -200,12 +207,7 @@ def test_table_rest_puts_the_object_onto_the_table():
 
     from experiments import translate as tr
 
-    env = _CACHE.get(("env", "sugar_box"))
-    if env is None:
-        import envs
-
-        env = _CACHE[("env", "sugar_box")] = envs.make("relocate-sugar_box")
-    m = env.mj_model
+    m = _env("sugar_box").mj_model
     settle = tr.table_rest(m, "object_joint", max_tilt_deg=10.0)
     upright = Rotation.from_quat(np.asarray(m.qpos0[33:37])[[1, 2, 3, 0]])
     yaw = Rotation.from_rotvec([0.0, 0.0, 0.4])
