@@ -41,6 +41,7 @@ check against the object's collision geometry.
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import functools
 import sys
@@ -72,7 +73,10 @@ class GraspConfig:
         ends against the grasp: 100 demos, 10 deg against 0 (the height alone): large clamp
         replay lift 46 against 52 %, finger RMSE 0.070 against 0.065; mug 63 against 54 %;
         sugar box 9 % both (BENCHMARKS.md).
-      hold_threshold: object displacement from its start (m) that marks it as held.
+      hold_threshold: object displacement from its rest (m) that marks it as held (the last
+        crossing before it has surely moved, see :func:`held_weights`).
+      hold_confirm: displacement from its start (m) at which the object has surely been picked
+        up (above the pose noise, below the smallest lift).
       ramp_frames: video frames before the hold over which the object-aware terms fade in.
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
         Gauss-Newton on the object's collision primitives at the middle held frame).
@@ -91,6 +95,13 @@ class GraspConfig:
       clear_self: with ``clear_hand``, also part hand geoms that penetrate each other (the
         human fingers retargeted onto the larger robot hand overlap, mostly ring and little).
       snap_iters: Levenberg-Marquardt iterations per frame of the clearing before the hold.
+      clear_passes: passes of that clearing (each solves the frames still penetrating after
+        the previous pass's smoothing).
+      approach_margin: with ``clear_hand``, before the hold's ramp the hand geoms other than the
+        fingertips keep this distance (m) from the object and the table: the replayed arm
+        tracks its reference to about 8 mm, and a palm that reaches a standing box before the
+        fingers have closed pushes it over (0: they may touch, penetrating by at most
+        ``penetration_tol``).
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
@@ -99,6 +110,8 @@ class GraspConfig:
         snapped pose may move from the retargeted one (1e-4: 0.1 rad costs as much as 1 mm).
       grip_force: normal force (N) each fingertip in contact presses onto the object with;
         its joint torques ``J^T f`` are added to the actions (the contact term DexMV drops).
+      balance_grip: scale the fingertip forces so that they add up to no net force or torque on
+        the object (:func:`balanced_grip`); off: ``grip_force`` on every fingertip in contact.
       carry_weight: add the held object's weight to the arm and wrist torques.
     """
 
@@ -106,6 +119,7 @@ class GraspConfig:
     settle: bool = True
     settle_tilt_deg: float = 10.0
     hold_threshold: float = 0.015
+    hold_confirm: float = 0.04
     ramp_frames: int = 6
     snap: bool = True
     contact_reach: float = 0.03
@@ -116,10 +130,13 @@ class GraspConfig:
     penetration_tol: float = 0.001
     clear_self: bool = True
     snap_iters: int = 20
+    clear_passes: int = 3
+    approach_margin: float = 0.005
     grasp_iters: int = 100
     slide_weight: float = 0.1
     joint_weight: float = 1e-4
     grip_force: float = 10.0
+    balance_grip: bool = True
     carry_weight: bool = True
 
 
@@ -241,25 +258,34 @@ def _interp_object(object_pose: np.ndarray, fps: float, t: np.ndarray) -> np.nda
 
 
 def held_weights(object_pose: np.ndarray, mask: np.ndarray, threshold: float, ramp: int,
-                 release: bool = False) -> np.ndarray:
+                 release: bool = False, confirm: float = 0.04) -> np.ndarray:
     """``[N, T]`` in [0, 1]: 1 while the object is held, ramping up over ``ramp`` frames before.
 
-    The object counts as held from the first frame where it has moved more than ``threshold``
-    from its start (mean of the first 3 valid frames) to the end of the demo (relocate and
-    pour never let go). With ``release`` the hold ends where the object comes to rest for good
-    (every later frame within ``threshold`` of its last position), ramping down over the
-    ``ramp`` frames after.
+    The hold starts where the object leaves its rest for good: the first frame where it is
+    more than ``confirm`` from its start (mean of the first 3 valid frames) is surely moving;
+    the rest position is the median of the frames before it, and the hold begins after the
+    last frame before that within ``threshold`` of the rest. A pose estimate's drift (1-2 cm
+    over a second in the synthetic post-processing noise) crosses ``threshold`` on its own:
+    the first crossing marked a third of the synthetic demos as held up to 2 s before the
+    grasp. The hold lasts to the end of the demo (relocate and pour never let go). With
+    ``release`` it ends where the object comes to rest for good (every later frame within
+    ``threshold`` of its last position), ramping down over the ``ramp`` frames after.
     """
     N, T = mask.shape
     w = np.zeros((N, T), np.float32)
     for i in range(N):
         valid = np.flatnonzero(mask[i] > 0)
         p = object_pose[i, :, :3, 3]
-        p0 = p[valid[:3]].mean(0)
-        moved = valid[np.linalg.norm(p[valid] - p0, axis=-1) > threshold]
-        if moved.size == 0:
+        sure = valid[np.linalg.norm(p[valid] - p[valid[:3]].mean(0), axis=-1) > confirm]
+        if sure.size == 0:
             continue
-        on = int(moved[0])
+        before = valid[valid < sure[0]]
+        if before.size == 0:
+            on = int(sure[0])
+        else:
+            rest = np.median(p[before], axis=0)
+            still = before[np.linalg.norm(p[before] - rest, axis=-1) <= threshold]
+            on = int(still[-1]) + 1 if still.size else int(before[0])
         w[i, on:] = 1.0
         for k in range(1, ramp + 1):
             if on - k >= 0:
@@ -452,8 +478,9 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     arm's slide joints may shift the whole hand too (a world translation, regularised more
     strongly), which absorbs the offset the hand-pose noise leaves after averaging. The change
     is added to every held frame, weighted by ``held`` (the hand is rigid on the object there,
-    so one correction fits all of them). Before the hold, fingertips closer to the resting
-    object than ``clear_offset`` are pulled back frame by frame (smoothed over 5 frames).
+    so one correction fits all of them). Then, before the hold (its ramp included), fingertips
+    closer to the resting object than ``clear_offset`` and (``clear_hand``) penetrating hand
+    geoms are pulled back frame by frame (smoothed over 5 frames, ``clear_passes`` passes).
 
     Returns:
       ``q [N, T, 30]`` (a new array), inside the joint and coupling limits.
@@ -494,17 +521,26 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     tip_bodies = {m.site_bodyid[s] for s in sites}
     object_body = m.jnt_bodyid[m.joint(object_joint).id]
 
-    def hand_contacts():
+    # the same model with every hand geom's contact margin at ``approach_margin``: mj_collision
+    # then also reports hand geoms that are within that distance of the object or the table
+    m_approach = copy.deepcopy(m)
+    m_approach.geom_margin[robot_geom] = gc.approach_margin
+
+    def hand_contacts(margin):
         """Penetrating contacts of hand geoms with anything else and (``clear_self``) with each
         other; the fingertips' distal geoms against the object are left out (their distances
         are targets of their own): ``(depth residual [K], d dist/d qvel [K, nv])``."""
         if not gc.clear_hand:
             return np.zeros(0), np.zeros((0, m.nv))
-        mujoco.mj_collision(m, d)
+        mujoco.mj_collision(m_approach if margin > 0 else m, d)
         res, rows = [], []
         for c in d.contact[:d.ncon]:
             hand1, hand2 = robot_geom[c.geom1], robot_geom[c.geom2]
-            if c.dist >= -gc.penetration_tol or not (hand1 or hand2):
+            if not (hand1 or hand2):
+                continue
+            # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
+            bound = -gc.penetration_tol if (hand1 and hand2) or margin <= 0 else margin
+            if c.dist >= bound:
                 continue
             b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             n = c.frame[:3]  # from geom1 to geom2: d dist = n^T (J2 - J1) dq
@@ -521,13 +557,13 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                     continue  # the fingertips' distances to the object are targets of their own
                 mujoco.mj_jac(m, d, jac, None, c.pos, b)
                 row = sign * (n @ jac)
-            res.append(c.dist + gc.penetration_tol)
+            res.append(c.dist - bound)
             rows.append(row)
         if not res:
             return np.zeros(0), np.zeros((0, m.nv))
         return np.asarray(res), np.stack(rows)
 
-    def solve(qt, pose, want_contact, move, iters):
+    def solve(qt, pose, want_contact, move, iters, margin=0.0):
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
         _set_object(m, d, pose, object_joint)
@@ -542,7 +578,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             tips = np.stack([d.site_xpos[s] for s in sites])
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
             r = np.where(want_contact, sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
-            rc, jc = hand_contacts()
+            rc, jc = hand_contacts(margin)
             rows = []
             for n_f, s in zip(n @ R.T, sites):  # d sdf / dq = n^T J_tip
                 mujoco.mj_jacSite(m, d, jac, None, s)
@@ -576,27 +612,65 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     no_contact = np.zeros(5, bool)
     # the palm can only be cleared by moving the whole hand
     pre_vars = moving if gc.clear_hand else hand_vars
+    k = np.ones(5) / 5.0  # the pre-hold corrections are smoothed so they add no jerk
     for i in range(q.shape[0]):
-        # before the hold: fingertips that would poke into the resting object are pulled back
-        # (the robot's longer fingers reach past the human ones during the approach)
-        before = np.flatnonzero((held[i] < 1.0))
-        fix = np.zeros_like(q[i])
-        for t in before:
-            fix[t] = solve(q[i, t], object_pose[i, t], no_contact, pre_vars, gc.snap_iters) - q[i, t]
-        if before.size:
-            k = np.ones(5) / 5.0  # the corrections are smoothed so they add no jerk
-            fix = np.stack([np.convolve(fix[:, j], k, mode="same") for j in range(fix.shape[1])], -1)
-            fix[held[i] >= 1.0] = 0.0
-            out[i] = np.asarray(project(q[i] + fix))
         full = np.flatnonzero(held[i] >= 1.0)
-        if full.size == 0:
-            continue
-        t = int(full[full.size // 2])
-        dq = solve(q[i, t], object_pose[i, t], contacts[i], moving, gc.grasp_iters) - q[i, t]
-        dq[3:8] = 0.0
-        on = held[i] > 0
-        out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))
+        if full.size:
+            t = int(full[full.size // 2])
+            dq = solve(q[i, t], object_pose[i, t], contacts[i], moving, gc.grasp_iters) - q[i, t]
+            dq[3:8] = 0.0
+            on = held[i] > 0
+            out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))
+        # before the hold (the ramp into it included, so after the grasp correction above):
+        # hand geoms that would poke into the resting object are pulled back (the robot's
+        # longer fingers reach past the human ones during the approach). Smoothing keeps a
+        # fifth of an isolated frame's correction, so frames still penetrating are solved again
+        # from the smoothed poses, up to ``clear_passes`` times.
+        before = np.flatnonzero(held[i] < 1.0)
+        for _ in range(gc.clear_passes if before.size else 0):
+            fix = np.zeros_like(q[i])
+            for t in before:
+                margin = gc.approach_margin if held[i, t] <= 0 else 0.0  # not in the ramp
+                fix[t] = solve(out[i, t], object_pose[i, t], no_contact, pre_vars, gc.snap_iters,
+                               margin) - out[i, t]
+            if not fix.any():
+                break
+            fix = np.stack([np.convolve(fix[:, j], k)[2:2 + fix.shape[0]] for j in range(fix.shape[1])], -1)
+            fix[held[i] >= 1.0] = 0.0
+            out[i] = np.asarray(project(out[i] + fix))
     return out
+
+
+def balanced_grip(normals: np.ndarray, arms: np.ndarray, force: float, length: float = 0.1,
+                  reg: float = 0.05, floor: float = 0.25) -> np.ndarray:
+    """Fingertip force magnitudes ``[K]`` that add up to little net force and torque.
+
+    The same force on every fingertip leaves a net push wherever the fingers are not evenly
+    spread: a thumb against three fingers on a box pushes it toward the thumb with twice the
+    grip, and a box standing on the table tips over. Minimises
+    ``|sum_k f_k u_k|^2 + |sum_k f_k (r_k x u_k)|^2 / length^2 + reg * |f - force|^2``
+    subject to ``sum_k f_k = K * force`` (the grip as a whole stays), then keeps each
+    ``f_k >= floor * force``. Normal forces alone cannot always balance (friction does the
+    rest), so this is a least-squares balance, not an exact one.
+
+    Args:
+      normals: ``[K, 3]`` unit inward normals ``u_k`` (world frame).
+      arms: ``[K, 3]`` contact points relative to the object's centre of mass ``r_k`` (m).
+      force: mean magnitude (N).
+      length: the torque's lever (m): a torque of ``force * length`` counts as much as a net
+        force of ``force``.
+    """
+    K = normals.shape[0]
+    if K == 0:
+        return np.zeros(0)
+    A = np.concatenate([normals.T, np.cross(arms, normals).T / length])  # [6, K]
+    # KKT system of the equality-constrained least squares (all forces in units of ``force``)
+    kkt = np.zeros((K + 1, K + 1))
+    kkt[:K, :K] = A.T @ A + reg * np.eye(K)
+    kkt[:K, K] = kkt[K, :K] = 1.0
+    rhs = np.concatenate([np.full(K, reg), [K]])
+    f = np.linalg.solve(kkt, rhs)[:K]
+    return force * np.maximum(f, floor)
 
 
 def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, prims, gc,
@@ -605,8 +679,9 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
 
     Inverse dynamics without constraint forces gives the motion, not the grasp: a held
     object needs the fingers to press on it and the arm to carry its weight. Per control step,
-    weighted by ``held [N, M]``: each fingertip in contact pushes ``grip_force`` along the
-    inward surface normal (hand joints, ``J_tip^T f``), and the object's weight hangs on the
+    weighted by ``held [N, M]``: each fingertip in contact pushes along the inward surface
+    normal (hand joints, ``J_tip^T f``) with about ``grip_force`` (``balance_grip``: the
+    magnitudes of :func:`balanced_grip`), and the object's weight hangs on the
     palm at the object's centre (arm and wrist joints, ``J^T m g``). The affine actuators
     turn a joint torque ``tau`` into a control offset ``tau / (gain * gear)``.
     """
@@ -632,11 +707,15 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
                 pose_R = d.xmat[obj].reshape(3, 3)
                 tips = np.stack([d.site_xpos[s] for s in sites])
                 _, n = _sdf_and_normal((tips - d.xpos[obj]) @ pose_R, prims)
-                for f in np.flatnonzero(contacts[i]):
+                on = np.flatnonzero(contacts[i])
+                inward = -(n[on] @ pose_R.T)  # [K, 3] world frame
+                mags = (balanced_grip(inward, tips[on] - d.xipos[obj], gc.grip_force)
+                        if gc.balance_grip else np.full(on.size, gc.grip_force))
+                for f, u, g in zip(on, inward, mags):
                     mujoco.mj_jacSite(m, d, jac, None, sites[f])
                     hand = jac.copy()
                     hand[:, :8] = 0.0  # an internal force of the hand: arm and wrist do not feel it
-                    tau += hand.T @ (-gc.grip_force * (pose_R @ n[f]))
+                    tau += hand.T @ (g * u)
             if gc.carry_weight:
                 mujoco.mj_jac(m, d, jac, None, d.xipos[obj], palm)
                 arm = jac.copy()
@@ -714,7 +793,8 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     mask = np.asarray(demos.mask, np.float32) * np.asarray(demos.object_mask, np.float32)
     object_pose = np.asarray(demos.object_pose)
     gc = cfg.grasp
-    held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames, release=rules.release)
+    held = held_weights(object_pose, mask, gc.hold_threshold, gc.ramp_frames, release=rules.release,
+                        confirm=gc.hold_confirm)
     if gc.stabilize:
         settle = table_rest(m, rules.object_joint, gc.settle_tilt_deg) if gc.settle else None
         object_pose = rest_object(object_pose, held, mask, release=rules.release, settle=settle)

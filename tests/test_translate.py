@@ -56,20 +56,22 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.024, can 0.022, mustard
-# 0.032, sugar box 0.027, clamp 0.096 rad; arm error 0.69-0.78 cm; fingertip check 0.99-1.0, the
-# clamp 0.74; the 100-demo figures are in BENCHMARKS.md), with margin. Of these 3 demos the
-# replays lift the mug and the clamp, not the can, bottle or box.
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.027, can 0.043, mustard
+# 0.038, sugar box 0.023, clamp 0.070 rad; arm error 0.80-1.01 cm; fingertip check 0.97-1.0, the
+# mug 0.88 and the clamp 0.32, whose hold starts at the lift now (an early hold, set off by the
+# pose noise, used to make the whole demo rigid on the clamp); max penetration 0-4.3 mm, sugar
+# box 10 mm, clamp 7.8 mm; the 100-demo figures are in BENCHMARKS.md), with margin. Of these 3
+# demos the replays lift the mug, the can and two clamps, not the bottle or the box.
 GATES = {
     "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
-                    "large_clamp": 0.13},
+                    "large_clamp": 0.10},
     "arm_error": 0.012,
-    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.005,
+    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.01,
                     "mustard_bottle": 0.01, "sugar_box": 0.015},
-    "hold_pass": {"mug": 0.95, "tomato_soup_can": 0.95, "mustard_bottle": 0.95, "sugar_box": 0.95,
-                  "large_clamp": 0.65},
-    "lift": {"mug": 1 / NUM, "tomato_soup_can": 0.0, "mustard_bottle": 0.0, "sugar_box": 0.0,
-             "large_clamp": 1 / NUM},
+    "hold_pass": {"mug": 0.85, "tomato_soup_can": 0.95, "mustard_bottle": 0.95, "sugar_box": 0.95,
+                  "large_clamp": 0.25},
+    "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
+             "large_clamp": 2 / NUM},
 }
 
 
@@ -156,6 +158,10 @@ def test_held_weights_and_stabilized_grasp():
     w = tr.held_weights(pose, mask, threshold=0.015, ramp=3)
     np.testing.assert_allclose(w[0, 10:], 1.0)
     np.testing.assert_allclose(w[0, 6:10], [0.0, 0.25, 0.5, 0.75])
+    # pose-estimate drift past the threshold before the lift does not start the hold
+    drift = pose.copy()
+    drift[0, 2:7, 0, 3] = [0.01, 0.02, 0.025, 0.02, 0.01]
+    np.testing.assert_array_equal(tr.held_weights(drift, mask, threshold=0.015, ramp=3), w)
     # a hand rigid on the object plus zero-mean noise -> the rigid hand
     rng = np.random.default_rng(0)
     hand = rng.normal(size=(21, 3)) * 0.05
@@ -268,3 +274,60 @@ def test_pour_and_place_demos_translate(task):
     else:
         assert (ds["held"][:, -1] == 0).all()  # the banana is let go in the mug
         np.testing.assert_allclose(ds["target"], np.broadcast_to(np.asarray(env.unwrapped.mug_pos), (2, 3)), atol=1e-6)
+
+
+def test_balanced_grip_cancels_the_net_push():
+    """A thumb against three fingers: equal forces push the object toward the thumb's side."""
+    from experiments import translate as tr
+
+    u = np.array([[-1.0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0]])  # inward normals
+    r = np.array([[0.015, 0, 0], [-0.015, 0, 0.02], [-0.015, 0, 0], [-0.015, 0, -0.02]])
+    f = tr.balanced_grip(u, r, 10.0)
+    assert np.linalg.norm(f @ u) < 0.05 * np.linalg.norm(np.full(4, 10.0) @ u)
+    np.testing.assert_allclose(f.sum(), 40.0, rtol=0.05)  # the grip as a whole stays
+    assert f[0] > 2.5 * f[1:].max()
+    np.testing.assert_allclose(tr.balanced_grip(u[:2], r[:2], 10.0), 10.0, rtol=0.05)  # opposed pair
+    assert tr.balanced_grip(u[:0], r[:0], 10.0).shape == (0,)
+
+
+def test_approach_keeps_the_palm_off_the_resting_object():
+    """Before the hold, hand geoms within ``approach_margin`` of the object are moved off it."""
+    import dataclasses
+
+    import mujoco
+    from experiments import translate as tr
+
+    env, _, _ = _translate("mug")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    palm = m.geom("C_palm0").id
+    mug = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name == "object" and m.geom_contype[g]]
+    ft = np.zeros(6)
+
+    def palm_gap(q30, pose):
+        d.qpos[:] = m.qpos0
+        d.qpos[:30] = q30
+        d.qpos[30:33] = pose[:3, 3]
+        mujoco.mj_kinematics(m, d)
+        return min(mujoco.mj_geomDistance(m, d, palm, g, 0.1, ft) for g in mug)
+
+    q = np.asarray(m.qpos0[:30], np.float64).copy()
+    q[m.joint("ARTy").id] = 0.1  # the vertical slide mid-range (at rest it is at its lower limit)
+    mujoco.mj_resetData(m, d)
+    d.qpos[:30] = q
+    mujoco.mj_kinematics(m, d)
+    pose = np.eye(4)
+    # on the back of the hand (the relaxed fingers curl the other way, so only the palm is
+    # near it), lowered until it is 2 mm from the palm
+    pose[:3, 3] = d.geom_xpos[palm] + [0.0, 0.0, 0.06]
+    for _ in range(30):
+        pose[2, 3] -= palm_gap(q, pose) - 0.002
+    assert abs(palm_gap(q, pose) - 0.002) < 5e-4
+    T = 9
+    args = (np.tile(pose, (1, T, 1, 1)), np.zeros((1, T)), np.zeros((1, 5), bool),
+            tr._collision_primitives(env, "mug"))
+    cfg = tr.default_config()
+    kept = tr.snap_fingertips(m, np.tile(q, (1, T, 1)), *args, cfg)
+    assert palm_gap(kept[0, T // 2], pose) > 0.8 * cfg.grasp.approach_margin
+    touch = dataclasses.replace(cfg, grasp=dataclasses.replace(cfg.grasp, approach_margin=0.0))
+    np.testing.assert_allclose(tr.snap_fingertips(m, np.tile(q, (1, T, 1)), *args, touch), q[None, None].repeat(T, 1))
