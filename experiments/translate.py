@@ -97,11 +97,11 @@ class GraspConfig:
       snap_iters: Levenberg-Marquardt iterations per frame of the clearing before the hold.
       clear_passes: passes of that clearing (each solves the frames still penetrating after
         the previous pass's smoothing).
-      approach_margin: with ``clear_hand``, before the hold's ramp the hand geoms other than the
-        fingertips keep this distance (m) from the object and the table: the replayed arm
-        tracks its reference to about 8 mm, and a palm that reaches a standing box before the
-        fingers have closed pushes it over (0: they may touch, penetrating by at most
-        ``penetration_tol``).
+      approach_margin: with ``clear_hand``, outside the hold and its ramps the hand geoms
+        other than the fingertips keep this distance (m) from everything that is not the hand
+        (the resting object, the table, a static mug): the replayed arm tracks its reference
+        to about 8 mm, and a palm that reaches a standing box before the fingers have closed
+        pushes it over (0: they may touch, penetrating by at most ``penetration_tol``).
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
@@ -110,8 +110,9 @@ class GraspConfig:
         snapped pose may move from the retargeted one (1e-4: 0.1 rad costs as much as 1 mm).
       grip_force: normal force (N) each fingertip in contact presses onto the object with;
         its joint torques ``J^T f`` are added to the actions (the contact term DexMV drops).
-      balance_grip: scale the fingertip forces so that they add up to no net force or torque on
-        the object (:func:`balanced_grip`); off: ``grip_force`` on every fingertip in contact.
+      balance_grip: scale the fingertip forces so that they add up to as little net force and
+        torque on the object as their normals allow (:func:`balanced_grip`); off: ``grip_force``
+        on every fingertip in contact.
       carry_weight: add the held object's weight to the arm and wrist torques.
     """
 
@@ -630,7 +631,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         for _ in range(gc.clear_passes if before.size else 0):
             fix = np.zeros_like(q[i])
             for t in before:
-                margin = gc.approach_margin if held[i, t] <= 0 else 0.0  # not in the ramp
+                margin = gc.approach_margin if held[i, t] <= 0 else 0.0  # not in the ramps
                 fix[t] = solve(out[i, t], object_pose[i, t], no_contact, pre_vars, gc.snap_iters,
                                margin) - out[i, t]
             if not fix.any():
