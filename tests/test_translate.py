@@ -297,7 +297,7 @@ def test_approach_keeps_the_palm_off_the_resting_object():
     import mujoco
     from experiments import translate as tr
 
-    env, _, _ = _translate("mug")
+    env = _env("mug")
     m = env.mj_model
     d = mujoco.MjData(m)
     palm = m.geom("C_palm0").id
