@@ -6,12 +6,16 @@
     python -m experiments.sweep --objs mug --algos dapg --seeds 0 1 --preset smoke train.num_iters=4
     python -m experiments.sweep --objs mug tomato_soup_can --algos dapg trpo --aggregate-only
     python -m experiments.sweep --task pour_place --algos soil dapg trpo --seeds 0 1
+    python -m experiments.sweep --objs mug --algos dapg --aggregate-only --runs runs/mug-dapg-seeds12
 
 Seeds of one (object, algorithm) cell run vmapped in one XLA program; cells run one after the
 other, each in its own run directory (so a killed sweep resumes cell by cell). The aggregate,
 mean +- std over seeds of the final success rate (pour and place inside: of the task score in
 %, as the paper reports them), is written to ``<out>/sweep-<task>-<preset>.md`` in the paper's
 layout (rows SOIL, GAIL+, DAPG, RL; columns the objects, or pour and place inside).
+``--runs`` adds the seeds of further run directories (say, seeds trained later under another
+``run.name``) to the cells their ``eval.json`` names (env and algorithm); a seed that two runs
+of one cell both hold is an error.
 """
 
 from __future__ import annotations
@@ -20,24 +24,52 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Mapping, Sequence
 
 from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def aggregate(run_dirs: dict[tuple[str, str], Path], columns, metric: str = "success",
+def aggregate(run_dirs: Mapping[tuple[str, str], Path | Sequence[Path]], columns, metric: str = "success",
               caption: str = "") -> str:
     """The paper's table from the runs' ``eval.json``: ``run_dirs`` maps (column, algo) to a run
-    directory (columns: relocate objects, or the tasks pour / place_inside); cells whose run has
-    not finished are left out."""
+    directory or a list of them (columns: relocate objects, or the tasks pour / place_inside);
+    the seeds of a cell's runs are pooled; cells whose runs have not finished are left out."""
     rows: dict[str, dict[str, tuple[float, float, int]]] = {}
-    for (col, algo), directory in run_dirs.items():
-        path = directory / "eval.json"
-        if not path.exists():
-            continue
-        ev = json.loads(path.read_text())
-        rows.setdefault(algo, {})[col] = common.seed_cell(common.metric_per_seed(ev, metric))
+    for (col, algo), directories in run_dirs.items():
+        if isinstance(directories, (str, Path)):
+            directories = [directories]
+        per_seed: dict[int, tuple[float, Path]] = {}
+        for directory in map(Path, directories):
+            path = directory / "eval.json"
+            if not path.exists():
+                continue
+            ev = json.loads(path.read_text())
+            values = common.metric_per_seed(ev, metric)
+            for seed, value in zip(ev.get("seeds", range(len(values))), values):
+                if seed in per_seed:
+                    raise ValueError(f"seed {seed} of {col} {algo} is in two runs, {per_seed[seed][1]} and "
+                                     f"{directory}: pass each seed's run once")
+                per_seed[seed] = (value, directory)
+        if per_seed:
+            rows.setdefault(algo, {})[col] = common.seed_cell([per_seed[s][0] for s in sorted(per_seed)])
     return common.results_table(rows, list(columns), caption=caption, percent=metric != "success")
+
+
+def _cell_of_run(directory: Path, preset: str) -> tuple[str, str]:
+    """The (column, algo) cell an extra run directory belongs to, from its ``eval.json``."""
+    path = Path(directory) / "eval.json"
+    if not path.exists():
+        raise FileNotFoundError(f"--runs {directory}: no eval.json there (the run has not finished, "
+                                f"or this is not a run directory)")
+    ev = json.loads(path.read_text())
+    missing = [k for k in ("env", "algo", "preset") if k not in ev]
+    if missing:
+        raise ValueError(f"--runs {directory}: its eval.json lacks {missing}")
+    if ev["preset"] != preset:
+        raise ValueError(f"--runs {directory} is a {ev['preset']!r} run; this table is preset {preset!r}")
+    env = ev["env"]
+    return (env[len("relocate-"):] if env.startswith("relocate-") else env), ev["algo"]
 
 
 def main(argv=None) -> str:
@@ -54,23 +86,33 @@ def main(argv=None) -> str:
     p.add_argument("--out", default="runs")
     p.add_argument("--demos", default=None, help="demo source for every cell (default synthetic)")
     p.add_argument("--aggregate-only", action="store_true", help="only rebuild the table")
+    p.add_argument("--runs", nargs="+", default=[], type=Path,
+                   help="further run directories whose seeds join their cells in the table")
     p.add_argument("overrides", nargs="*", help="key.sub=value overrides for every cell")
     args = p.parse_args(argv)
-    run_dirs = {}
     cells = ([("relocate", obj) for obj in args.objs] if args.task == "relocate"
              else [("pour", None), ("place_inside", None)])
+    configs, run_dirs = {}, {}
     for task, obj in cells:
         for algo in args.algos:
             ov = [f"run.out_dir={args.out}", f"run.seeds={tuple(args.seeds)}"]
             if args.demos:
                 ov.append(f"demos.source={args.demos}")
             cfg = common.make_config(task, obj, algo, args.preset, ov + list(args.overrides))
-            run_dirs[(obj or task, algo)] = common.run_dir(cfg)
-            if not args.aggregate_only:
-                from experiments import runner
+            configs[(obj or task, algo)] = cfg
+            run_dirs[(obj or task, algo)] = [common.run_dir(cfg)]
+    for directory in args.runs:  # checked before any training starts
+        cell = _cell_of_run(directory, args.preset)
+        if cell not in run_dirs:
+            raise ValueError(f"--runs {directory} is {cell[0]} {cell[1]}, not a cell of this table "
+                             f"(columns {[obj or task for task, obj in cells]}, algos {args.algos})")
+        run_dirs[cell].append(directory)
+    if not args.aggregate_only:
+        from experiments import runner
 
-                print(f"=== {cfg.env_name} {algo} seeds {args.seeds} ({args.preset})", flush=True)
-                runner.run(cfg)
+        for (_, algo), cfg in configs.items():
+            print(f"=== {cfg.env_name} {algo} seeds {args.seeds} ({args.preset})", flush=True)
+            runner.run(cfg)
     metric = common.TASK_METRIC[cells[0][0]]
     caption = (f"{args.task}: {common.METRIC_LABELS[metric]}, mean ± std "
                f"over seeds (number of seeds), preset {args.preset}; each seed evaluated on its "

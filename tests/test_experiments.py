@@ -130,6 +130,24 @@ def test_sweep_aggregates_the_papers_tables(tmp_path):
                         "--aggregate-only", "--out", str(tmp_path)])
     assert "| DAPG | 0.75±0.25 (2) | - |" in table and "| RL (TRPO) | - | 0.25±0.00 (1) |" in table
     assert (tmp_path / "sweep-relocate-cpu.md").read_text().strip() == table
+    # seeds trained later under another run name join their cell
+    extra = {"env": "relocate-mug", "algo": "dapg", "preset": "cpu", "seeds": [2], "success_per_seed": [0.0]}
+    (tmp_path / "mug-seed2").mkdir()
+    (tmp_path / "mug-seed2" / "eval.json").write_text(json.dumps(extra))
+    table = sweep.main(["--objs", "mug", "tomato_soup_can", "--algos", "dapg", "trpo", "--aggregate-only",
+                        "--out", str(tmp_path), "--runs", str(tmp_path / "mug-seed2")])
+    assert "| DAPG | 0.50±0.41 (3) | - |" in table
+    (tmp_path / "mug-seed0").mkdir()
+    (tmp_path / "mug-seed0" / "eval.json").write_text(json.dumps({**extra, "seeds": [0]}))
+    with pytest.raises(ValueError, match="seed 0 of mug dapg is in two runs"):
+        sweep.main(["--objs", "mug", "--algos", "dapg", "--aggregate-only", "--out", str(tmp_path),
+                    "--runs", str(tmp_path / "mug-seed0")])
+    with pytest.raises(ValueError, match="not a cell of this table"):
+        sweep.main(["--objs", "mug", "--algos", "trpo", "--aggregate-only", "--out", str(tmp_path),
+                    "--runs", str(tmp_path / "mug-seed2")])
+    with pytest.raises(ValueError, match="is a 'cpu' run; this table is preset 'smoke'"):
+        sweep.main(["--objs", "mug", "--algos", "dapg", "--aggregate-only", "--out", str(tmp_path),
+                    "--preset", "smoke", "--runs", str(tmp_path / "mug-seed2")])
     # pour and place inside report the mean task score in %, as the paper does
     write("pour-dapg-cpu", [0.0, 1.0], score=[0.2, 0.3])
     write("place_inside-dapg-cpu", [0.0], score=[0.125])
