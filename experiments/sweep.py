@@ -106,6 +106,12 @@ def main(argv=None) -> str:
         if cell not in run_dirs:
             raise ValueError(f"--runs {directory} is {cell[0]} {cell[1]}, not a cell of this table "
                              f"(columns {[obj or task for task, obj in cells]}, algos {args.algos})")
+        if not args.aggregate_only:
+            again = sorted(set(json.loads((Path(directory) / "eval.json").read_text()).get("seeds", []))
+                           & set(args.seeds))
+            if again:
+                raise ValueError(f"--runs {directory} already holds seeds {again} of {cell[0]} {cell[1]}, "
+                                 f"which this sweep would train again: leave them out of --seeds")
         run_dirs[cell].append(directory)
     if not args.aggregate_only:
         from experiments import runner

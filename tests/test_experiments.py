@@ -142,6 +142,9 @@ def test_sweep_aggregates_the_papers_tables(tmp_path):
     with pytest.raises(ValueError, match="seed 0 of mug dapg is in two runs"):
         sweep.main(["--objs", "mug", "--algos", "dapg", "--aggregate-only", "--out", str(tmp_path),
                     "--runs", str(tmp_path / "mug-seed0")])
+    with pytest.raises(ValueError, match=r"already holds seeds \[2\] of mug dapg"):  # before any training
+        sweep.main(["--objs", "mug", "--algos", "dapg", "--seeds", "2", "--out", str(tmp_path),
+                    "--runs", str(tmp_path / "mug-seed2")])
     with pytest.raises(ValueError, match="not a cell of this table"):
         sweep.main(["--objs", "mug", "--algos", "trpo", "--aggregate-only", "--out", str(tmp_path),
                     "--runs", str(tmp_path / "mug-seed2")])
