@@ -30,15 +30,13 @@ from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def aggregate(run_dirs: Mapping[tuple[str, str], Path | Sequence[Path]], columns, metric: str = "success",
+def aggregate(run_dirs: Mapping[tuple[str, str], Sequence[Path]], columns, metric: str = "success",
               caption: str = "") -> str:
-    """The paper's table from the runs' ``eval.json``: ``run_dirs`` maps (column, algo) to a run
-    directory or a list of them (columns: relocate objects, or the tasks pour / place_inside);
-    the seeds of a cell's runs are pooled; cells whose runs have not finished are left out."""
+    """The paper's table from the runs' ``eval.json``: ``run_dirs`` maps (column, algo) to its run
+    directories (columns: relocate objects, or the tasks pour / place_inside); the seeds of a
+    cell's runs are pooled; cells whose runs have not finished are left out."""
     rows: dict[str, dict[str, tuple[float, float, int]]] = {}
     for (col, algo), directories in run_dirs.items():
-        if isinstance(directories, (str, Path)):
-            directories = [directories]
         per_seed: dict[int, tuple[float, Path]] = {}
         for directory in map(Path, directories):
             path = directory / "eval.json"
@@ -56,8 +54,8 @@ def aggregate(run_dirs: Mapping[tuple[str, str], Path | Sequence[Path]], columns
     return common.results_table(rows, list(columns), caption=caption, percent=metric != "success")
 
 
-def _cell_of_run(directory: Path, preset: str) -> tuple[str, str]:
-    """The (column, algo) cell an extra run directory belongs to, from its ``eval.json``."""
+def _extra_run(directory: Path, preset: str) -> dict:
+    """The ``eval.json`` of a ``--runs`` directory, checked to name its env, algo and preset."""
     path = Path(directory) / "eval.json"
     if not path.exists():
         raise FileNotFoundError(f"--runs {directory}: no eval.json there (the run has not finished, "
@@ -68,8 +66,7 @@ def _cell_of_run(directory: Path, preset: str) -> tuple[str, str]:
         raise ValueError(f"--runs {directory}: its eval.json lacks {missing}")
     if ev["preset"] != preset:
         raise ValueError(f"--runs {directory} is a {ev['preset']!r} run; this table is preset {preset!r}")
-    env = ev["env"]
-    return (env[len("relocate-"):] if env.startswith("relocate-") else env), ev["algo"]
+    return ev
 
 
 def main(argv=None) -> str:
@@ -101,14 +98,15 @@ def main(argv=None) -> str:
             cfg = common.make_config(task, obj, algo, args.preset, ov + list(args.overrides))
             configs[(obj or task, algo)] = cfg
             run_dirs[(obj or task, algo)] = [common.run_dir(cfg)]
+    cell_of_env = {(cfg.env_name, cfg.algo): cell for cell, cfg in configs.items()}
     for directory in args.runs:  # checked before any training starts
-        cell = _cell_of_run(directory, args.preset)
-        if cell not in run_dirs:
-            raise ValueError(f"--runs {directory} is {cell[0]} {cell[1]}, not a cell of this table "
+        ev = _extra_run(directory, args.preset)
+        cell = cell_of_env.get((ev["env"], ev["algo"]))
+        if cell is None:
+            raise ValueError(f"--runs {directory} is {ev['env']} {ev['algo']}, not a cell of this table "
                              f"(columns {[obj or task for task, obj in cells]}, algos {args.algos})")
         if not args.aggregate_only:
-            again = sorted(set(json.loads((Path(directory) / "eval.json").read_text()).get("seeds", []))
-                           & set(args.seeds))
+            again = sorted(set(ev.get("seeds", [])) & set(args.seeds))
             if again:
                 raise ValueError(f"--runs {directory} already holds seeds {again} of {cell[0]} {cell[1]}, "
                                  f"which this sweep would train again: leave them out of --seeds")
