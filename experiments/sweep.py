@@ -7,6 +7,7 @@
     python -m experiments.sweep --objs mug tomato_soup_can --algos dapg trpo --aggregate-only
     python -m experiments.sweep --task pour_place --algos soil dapg trpo --seeds 0 1
     python -m experiments.sweep --objs mug --algos dapg --aggregate-only --runs runs/mug-dapg-seeds12
+    python -m experiments.sweep --algos soil gail dapg trpo --only-runs --runs results/*/eval*.json
 
 Seeds of one (object, algorithm) cell run vmapped in one XLA program; cells run one after the
 other, each in its own run directory (so a killed sweep resumes cell by cell). The aggregate,
@@ -14,8 +15,12 @@ mean +- std over seeds of the final success rate (pour and place inside: of the 
 %, as the paper reports them), is written to ``<out>/sweep-<task>-<preset>.md`` in the paper's
 layout (rows SOIL, GAIL+, DAPG, RL; columns the objects, or pour and place inside).
 ``--runs`` adds the seeds of further run directories (say, seeds trained later under another
-``run.name``) to the cells their ``eval.json`` names (env and algorithm); a seed that two runs
-of one cell both hold is an error.
+``run.name``), or of evaluation JSON files copied out of them (``results/*/eval*.json``), to the
+cells they name (env and algorithm); a seed that two runs of one cell both hold is an error.
+``--only-runs`` builds the table from ``--runs`` alone (not from the sweep's own run
+directories), as RESULTS.md rebuilds its table from the committed ``results/``::
+
+    python -m experiments.sweep --algos soil gail dapg trpo --only-runs --runs results/*/eval*.json
 """
 
 from __future__ import annotations
@@ -30,16 +35,15 @@ from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def aggregate(run_dirs: Mapping[tuple[str, str], Sequence[Path]], columns, metric: str = "success",
+def aggregate(evals: Mapping[tuple[str, str], Sequence[Path]], columns, metric: str = "success",
               caption: str = "") -> str:
-    """The paper's table from the runs' ``eval.json``: ``run_dirs`` maps (column, algo) to its run
-    directories (columns: relocate objects, or the tasks pour / place_inside); the seeds of a
-    cell's runs are pooled; cells whose runs have not finished are left out."""
+    """The paper's table from the runs' evaluation JSON files: ``evals`` maps (column, algo) to
+    its runs' ``eval.json`` paths (columns: relocate objects, or the tasks pour / place_inside);
+    the seeds of a cell's runs are pooled; runs that have not finished (no file) are left out."""
     rows: dict[str, dict[str, tuple[float, float, int]]] = {}
-    for (col, algo), directories in run_dirs.items():
+    for (col, algo), paths in evals.items():
         per_seed: dict[int, tuple[float, Path]] = {}
-        for directory in map(Path, directories):
-            path = directory / "eval.json"
+        for path in map(Path, paths):
             if not path.exists():
                 continue
             ev = json.loads(path.read_text())
@@ -47,25 +51,30 @@ def aggregate(run_dirs: Mapping[tuple[str, str], Sequence[Path]], columns, metri
             for seed, value in zip(ev.get("seeds", range(len(values))), values):
                 if seed in per_seed:
                     raise ValueError(f"seed {seed} of {col} {algo} is in two runs, {per_seed[seed][1]} and "
-                                     f"{directory}: pass each seed's run once")
-                per_seed[seed] = (value, directory)
+                                     f"{path}: pass each seed's run once")
+                per_seed[seed] = (value, path)
         if per_seed:
             rows.setdefault(algo, {})[col] = common.seed_cell([per_seed[s][0] for s in sorted(per_seed)])
     return common.results_table(rows, list(columns), caption=caption, percent=metric != "success")
 
 
-def _extra_run(directory: Path, preset: str) -> dict:
-    """The ``eval.json`` of a ``--runs`` directory, checked to name its env, algo and preset."""
-    path = Path(directory) / "eval.json"
+def _eval_path(run: Path) -> Path:
+    """A run directory's ``eval.json``, or the evaluation JSON file itself."""
+    return run if run.suffix == ".json" else run / "eval.json"
+
+
+def _extra_run(run: Path, preset: str) -> dict:
+    """The evaluation JSON of a ``--runs`` entry, checked to name its env, algo and preset."""
+    path = _eval_path(Path(run))
     if not path.exists():
-        raise FileNotFoundError(f"--runs {directory}: no eval.json there (the run has not finished, "
-                                f"or this is not a run directory)")
+        raise FileNotFoundError(f"--runs {run}: no {path.name} there (the run has not finished, or this "
+                                f"is neither a run directory nor an evaluation JSON file)")
     ev = json.loads(path.read_text())
     missing = [k for k in ("env", "algo", "preset") if k not in ev]
     if missing:
-        raise ValueError(f"--runs {directory}: its eval.json lacks {missing}")
+        raise ValueError(f"--runs {run}: its {path.name} lacks {missing}")
     if ev["preset"] != preset:
-        raise ValueError(f"--runs {directory} is a {ev['preset']!r} run; this table is preset {preset!r}")
+        raise ValueError(f"--runs {run} is a {ev['preset']!r} run; this table is preset {preset!r}")
     return ev
 
 
@@ -84,12 +93,17 @@ def main(argv=None) -> str:
     p.add_argument("--demos", default=None, help="demo source for every cell (default synthetic)")
     p.add_argument("--aggregate-only", action="store_true", help="only rebuild the table")
     p.add_argument("--runs", nargs="+", default=[], type=Path,
-                   help="further run directories whose seeds join their cells in the table")
+                   help="further run directories (or their eval JSON files) whose seeds join their cells")
+    p.add_argument("--only-runs", action="store_true",
+                   help="build the table from --runs alone (implies --aggregate-only)")
     p.add_argument("overrides", nargs="*", help="key.sub=value overrides for every cell")
     args = p.parse_args(argv)
+    if args.only_runs and not args.runs:
+        p.error("--only-runs needs --runs")
+    args.aggregate_only = args.aggregate_only or args.only_runs
     cells = ([("relocate", obj) for obj in args.objs] if args.task == "relocate"
              else [("pour", None), ("place_inside", None)])
-    configs, run_dirs = {}, {}
+    configs, evals = {}, {}
     for task, obj in cells:
         for algo in args.algos:
             ov = [f"run.out_dir={args.out}", f"run.seeds={tuple(args.seeds)}"]
@@ -97,20 +111,24 @@ def main(argv=None) -> str:
                 ov.append(f"demos.source={args.demos}")
             cfg = common.make_config(task, obj, algo, args.preset, ov + list(args.overrides))
             configs[(obj or task, algo)] = cfg
-            run_dirs[(obj or task, algo)] = [common.run_dir(cfg)]
+            evals[(obj or task, algo)] = [] if args.only_runs else [_eval_path(common.run_dir(cfg))]
     cell_of_env = {(cfg.env_name, cfg.algo): cell for cell, cfg in configs.items()}
-    for directory in args.runs:  # checked before any training starts
-        ev = _extra_run(directory, args.preset)
+    for run in args.runs:  # checked before any training starts
+        ev = _extra_run(run, args.preset)
         cell = cell_of_env.get((ev["env"], ev["algo"]))
         if cell is None:
-            raise ValueError(f"--runs {directory} is {ev['env']} {ev['algo']}, not a cell of this table "
+            raise ValueError(f"--runs {run} is {ev['env']} {ev['algo']}, not a cell of this table "
                              f"(columns {[obj or task for task, obj in cells]}, algos {args.algos})")
+        iters = configs[cell].train.num_iters
+        if ev.get("iterations", iters) != iters:
+            raise ValueError(f"--runs {run} trained {ev['iterations']} iterations; this table's "
+                             f"{args.preset!r} schedule is {iters}: leave it out of the table")
         if not args.aggregate_only:
             again = sorted(set(ev.get("seeds", [])) & set(args.seeds))
             if again:
-                raise ValueError(f"--runs {directory} already holds seeds {again} of {cell[0]} {cell[1]}, "
+                raise ValueError(f"--runs {run} already holds seeds {again} of {cell[0]} {cell[1]}, "
                                  f"which this sweep would train again: leave them out of --seeds")
-        run_dirs[cell].append(directory)
+        evals[cell].append(_eval_path(run))
     if not args.aggregate_only:
         from experiments import runner
 
@@ -122,7 +140,7 @@ def main(argv=None) -> str:
                f"over seeds (number of seeds), preset {args.preset}; each seed evaluated on its "
                f"run's deterministic episodes")
     columns = [obj or task for task, obj in cells]
-    table = aggregate(run_dirs, columns, metric, caption)
+    table = aggregate(evals, columns, metric, caption)
     out = Path(args.out) / f"sweep-{args.task}-{args.preset}.md"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(table + "\n")

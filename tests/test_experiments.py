@@ -151,6 +151,14 @@ def test_sweep_aggregates_the_papers_tables(tmp_path):
     with pytest.raises(ValueError, match="is a 'cpu' run; this table is preset 'smoke'"):
         sweep.main(["--objs", "mug", "--algos", "dapg", "--aggregate-only", "--out", str(tmp_path),
                     "--preset", "smoke", "--runs", str(tmp_path / "mug-seed2")])
+    # the table from evaluation JSON files alone (as RESULTS.md rebuilds it from results/)
+    (tmp_path / "mug-seed0" / "eval.json").rename(tmp_path / "eval_seed0.json")
+    table = sweep.main(["--objs", "mug", "--algos", "dapg", "--out", str(tmp_path), "--only-runs",
+                        "--runs", str(tmp_path / "eval_seed0.json"), str(tmp_path / "mug-seed2" / "eval.json")])
+    assert "| DAPG | 0.00±0.00 (2) |" in table
+    (tmp_path / "eval_long.json").write_text(json.dumps({**extra, "seeds": [3], "iterations": 450}))
+    with pytest.raises(ValueError, match="trained 450 iterations; this table's 'cpu' schedule is 300"):
+        sweep.main(["--objs", "mug", "--algos", "dapg", "--only-runs", "--runs", str(tmp_path / "eval_long.json")])
     # pour and place inside report the mean task score in %, as the paper does
     write("pour-dapg-cpu", [0.0, 1.0], score=[0.2, 0.3])
     write("place_inside-dapg-cpu", [0.0], score=[0.125])
