@@ -7,7 +7,7 @@
     python -m experiments.sweep --objs mug tomato_soup_can --algos dapg trpo --aggregate-only
     python -m experiments.sweep --task pour_place --algos soil dapg trpo --seeds 0 1
     python -m experiments.sweep --objs mug --algos dapg --aggregate-only --runs runs/mug-dapg-seeds12
-    python -m experiments.sweep --algos soil gail dapg trpo --only-runs --runs results/*/eval*.json
+    python -m experiments.sweep --objs mug --algos dapg --only-runs --runs results/relocate-mug-dapg/eval*.json
 
 Seeds of one (object, algorithm) cell run vmapped in one XLA program; cells run one after the
 other, each in its own run directory (so a killed sweep resumes cell by cell). The aggregate,
@@ -15,12 +15,13 @@ mean +- std over seeds of the final success rate (pour and place inside: of the 
 %, as the paper reports them), is written to ``<out>/sweep-<task>-<preset>.md`` in the paper's
 layout (rows SOIL, GAIL+, DAPG, RL; columns the objects, or pour and place inside).
 ``--runs`` adds the seeds of further run directories (say, seeds trained later under another
-``run.name``), or of evaluation JSON files copied out of them (``results/*/eval*.json``), to the
+``run.name``), or of evaluation JSON files copied out of them (``results/<run>/eval*.json``), to the
 cells they name (env and algorithm); a seed that two runs of one cell both hold is an error.
 ``--only-runs`` builds the table from ``--runs`` alone (not from the sweep's own run
 directories), as RESULTS.md rebuilds its table from the committed ``results/``::
 
-    python -m experiments.sweep --algos soil gail dapg trpo --only-runs --runs results/*/eval*.json
+    python -m experiments.sweep --objs mug --algos dapg --only-runs \
+        --runs results/relocate-mug-dapg/eval.json results/relocate-mug-dapg/eval_seeds12.json
 """
 
 from __future__ import annotations
