@@ -36,18 +36,15 @@ from envs import RELOCATE_OBJECTS
 from experiments import common
 
 
-def aggregate(evals: Mapping[tuple[str, str], Sequence[Path]], columns, metric: str = "success",
-              caption: str = "") -> str:
-    """The paper's table from the runs' evaluation JSON files: ``evals`` maps (column, algo) to
-    its runs' ``eval.json`` paths (columns: relocate objects, or the tasks pour / place_inside);
-    the seeds of a cell's runs are pooled; runs that have not finished (no file) are left out."""
+def aggregate(evals: Mapping[tuple[str, str], Sequence[tuple[Path, dict]]], columns,
+              metric: str = "success", caption: str = "") -> str:
+    """The paper's table from the runs' evaluations: ``evals`` maps (column, algo) to its runs'
+    ``(eval.json path, its contents)`` (columns: relocate objects, or the tasks pour /
+    place_inside); the seeds of a cell's runs are pooled; cells without a run are left out."""
     rows: dict[str, dict[str, tuple[float, float, int]]] = {}
-    for (col, algo), paths in evals.items():
+    for (col, algo), runs in evals.items():
         per_seed: dict[int, tuple[float, Path]] = {}
-        for path in map(Path, paths):
-            if not path.exists():
-                continue
-            ev = json.loads(path.read_text())
+        for path, ev in runs:
             values = common.metric_per_seed(ev, metric)
             for seed, value in zip(ev.get("seeds", range(len(values))), values):
                 if seed in per_seed:
@@ -64,8 +61,9 @@ def _eval_path(run: Path) -> Path:
     return run if run.suffix == ".json" else run / "eval.json"
 
 
-def _extra_run(run: Path, preset: str) -> dict:
-    """The evaluation JSON of a ``--runs`` entry, checked to name its env, algo and preset."""
+def _extra_run(run: Path, preset: str) -> tuple[Path, dict]:
+    """``(path, contents)`` of a ``--runs`` entry's evaluation JSON, checked to name its env, algo
+    and preset."""
     path = _eval_path(Path(run))
     if not path.exists():
         raise FileNotFoundError(f"--runs {run}: no {path.name} there (the run has not finished, or this "
@@ -76,7 +74,7 @@ def _extra_run(run: Path, preset: str) -> dict:
         raise ValueError(f"--runs {run}: its {path.name} lacks {missing}")
     if ev["preset"] != preset:
         raise ValueError(f"--runs {run} is a {ev['preset']!r} run; this table is preset {preset!r}")
-    return ev
+    return path, ev
 
 
 def main(argv=None) -> str:
@@ -112,10 +110,10 @@ def main(argv=None) -> str:
                 ov.append(f"demos.source={args.demos}")
             cfg = common.make_config(task, obj, algo, args.preset, ov + list(args.overrides))
             configs[(obj or task, algo)] = cfg
-            evals[(obj or task, algo)] = [] if args.only_runs else [_eval_path(common.run_dir(cfg))]
+            evals[(obj or task, algo)] = []
     cell_of_env = {(cfg.env_name, cfg.algo): cell for cell, cfg in configs.items()}
     for run in args.runs:  # checked before any training starts
-        ev = _extra_run(run, args.preset)
+        path, ev = _extra_run(run, args.preset)
         cell = cell_of_env.get((ev["env"], ev["algo"]))
         if cell is None:
             raise ValueError(f"--runs {run} is {ev['env']} {ev['algo']}, not a cell of this table "
@@ -129,13 +127,18 @@ def main(argv=None) -> str:
             if again:
                 raise ValueError(f"--runs {run} already holds seeds {again} of {cell[0]} {cell[1]}, "
                                  f"which this sweep would train again: leave them out of --seeds")
-        evals[cell].append(_eval_path(run))
+        evals[cell].append((path, ev))
     if not args.aggregate_only:
         from experiments import runner
 
         for (_, algo), cfg in configs.items():
             print(f"=== {cfg.env_name} {algo} seeds {args.seeds} ({args.preset})", flush=True)
             runner.run(cfg)
+    if not args.only_runs:  # the sweep's own runs, those that have finished
+        for cell, cfg in configs.items():
+            path = _eval_path(common.run_dir(cfg))
+            if path.exists():
+                evals[cell].insert(0, (path, json.loads(path.read_text())))
     metric = common.TASK_METRIC[cells[0][0]]
     caption = (f"{args.task}: {common.METRIC_LABELS[metric]}, mean ± std "
                f"over seeds (number of seeds), preset {args.preset}; each seed evaluated on its "
