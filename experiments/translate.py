@@ -78,6 +78,12 @@ class GraspConfig:
       hold_confirm: displacement from its start (m) at which the object has surely been picked
         up (above the pose noise, below the smallest lift).
       ramp_frames: video frames before the hold over which the object-aware terms fade in.
+      hold_temporal: with ``stabilize``, keep the retargeting's temporal term on held frames
+        too. Off (the default), its weight is ``alpha * (1 - held)``: the stabilised keypoints
+        of a held object carry no jitter for the term to remove, and with it the hand lagged
+        behind the grasp by about 20 video frames (a sugar-box demo: the index fingertip
+        moved from 11 mm inside the box to 8 mm outside it over the first 0.7 s of the hold,
+        while the grasp snap's one correction fits the converged pose of the middle frame).
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
         Gauss-Newton on the object's collision primitives at the middle held frame).
       contact_reach: a finger is in contact when its human fingertip is within this of the
@@ -122,6 +128,7 @@ class GraspConfig:
     hold_threshold: float = 0.015
     hold_confirm: float = 0.04
     ramp_frames: int = 6
+    hold_temporal: bool = False
     snap: bool = True
     contact_reach: float = 0.03
     min_contacts: int = 3
@@ -529,8 +536,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
 
     def hand_contacts(margin):
         """Penetrating contacts of hand geoms with anything else and (``clear_self``) with each
-        other; the fingertips' distal geoms against the object are left out (their distances
-        are targets of their own): ``(depth residual [K], d dist/d qvel [K, nv])``."""
+        other (the fingertips' distal geoms against the object only beyond the tolerance,
+        never the margin): ``(depth residual [K], d dist/d qvel [K, nv])``."""
         if not gc.clear_hand:
             return np.zeros(0), np.zeros((0, m.nv))
         mujoco.mj_collision(m_approach if margin > 0 else m, d)
@@ -539,11 +546,15 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             hand1, hand2 = robot_geom[c.geom1], robot_geom[c.geom2]
             if not (hand1 or hand2):
                 continue
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            # a fingertip's distal geom against the object: its site's distance is a target of
+            # its own, but the site sits on the capsule's axis 2 mm short of its end, so a site
+            # at ``clear_offset`` still leaves the capsule's length free to lie inside the object
+            tip_on_object = (b1 in tip_bodies and b2 == object_body) or (b2 in tip_bodies and b1 == object_body)
             # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
-            bound = -gc.penetration_tol if (hand1 and hand2) or margin <= 0 else margin
+            bound = -gc.penetration_tol if (hand1 and hand2) or margin <= 0 or tip_on_object else margin
             if c.dist >= bound:
                 continue
-            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
             n = c.frame[:3]  # from geom1 to geom2: d dist = n^T (J2 - J1) dq
             if hand1 and hand2:
                 if not gc.clear_self:
@@ -553,9 +564,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 mujoco.mj_jac(m, d, jac, None, c.pos, b1)
                 row = row - n @ jac
             else:
-                b, sign, other = (b1, -1.0, b2) if hand1 else (b2, 1.0, b1)
-                if b in tip_bodies and other == object_body:
-                    continue  # the fingertips' distances to the object are targets of their own
+                b, sign = (b1, -1.0) if hand1 else (b2, 1.0)
                 mujoco.mj_jac(m, d, jac, None, c.pos, b)
                 row = sign * (n @ jac)
             res.append(c.dist - bound)
@@ -801,8 +810,9 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         object_pose = rest_object(object_pose, held, mask, release=rules.release, settle=settle)
         kp = stabilize_grasp(kp, object_pose, held)
     jf = None if demos.joint_frames is None else np.asarray(demos.joint_frames)
+    temporal = None if gc.hold_temporal or not gc.stabilize else 1.0 - held
     q, solve_info = pipeline.retarget_batch(m, kp, has_wrist=True, joint_frames=jf, mask=mask,
-                                            config=cfg.retarget)
+                                            config=cfg.retarget, temporal_weight=temporal)
     q = np.array(q)
     prims = _collision_primitives(env, obj)
     contacts = grasp_contacts(m, kp, object_pose, held, prims, gc)

@@ -65,6 +65,7 @@ def retarget_batch(
     joint_frames: Any | None = None,
     mask: Any | None = None,
     config: RetargetConfig | None = None,
+    temporal_weight: Any | None = None,
 ) -> tuple[jax.Array, SolveInfo]:
     """Retargets a batch of human hand sequences to robot joint trajectories.
 
@@ -78,6 +79,8 @@ def retarget_batch(
         per finger, thumb..little) for the q0 heuristic.
       mask: optional ``[B, T]``, 1 = valid frame. Invalid frames hold the previous solution.
       config: retargeting config (``default_config()`` if None).
+      temporal_weight: optional ``[B, T]`` factor (>= 0) on the temporal weight ``alpha`` per
+        frame (default 1 everywhere).
 
     Returns:
       ``(q [B, T, nq], info)``: joint trajectories in the robot's ``q`` order (Adroit: the 30
@@ -104,10 +107,16 @@ def retarget_batch(
         if jf.shape != kp.shape[:2] + (16, 4, 4):
             raise ValueError(f"joint_frames must be [B, T, 16, 4, 4] = {kp.shape[:2] + (16, 4, 4)}, got {jf.shape}")
         jf = np.where((m > 0)[..., None, None, None], np.nan_to_num(jf), np.eye(4, dtype=np.float32))
+    if temporal_weight is None:
+        tw = np.ones_like(m)
+    else:
+        tw = np.asarray(temporal_weight, np.float32)
+        if tw.shape != m.shape or not np.isfinite(tw).all() or (tw < 0).any():
+            raise ValueError(f"temporal_weight must be finite, >= 0 and [B, T] = {m.shape}, got shape {tw.shape}")
     problem = build_problem(mj_model, config, use_wrist=has_wrist)
     first = np.argmax(m > 0, axis=1).astype(np.int32)
     targets, z0 = _prepare(problem, jnp.asarray(kp), None if jf is None else jnp.asarray(jf), jnp.asarray(first), config.init)
-    z, info = solve_batch(problem, targets, z0, jnp.asarray(m), config.solver)
+    z, info = solve_batch(problem, targets, z0, jnp.asarray(m), config.solver, jnp.asarray(tw))
     return problem.space.to_q(z), info
 
 

@@ -253,6 +253,7 @@ def solve_sequence(
     z0: jax.Array,
     mask: jax.Array,
     config: SolverConfig,
+    temporal_weight: jax.Array | None = None,
 ) -> tuple[jax.Array, SolveInfo]:
     """Solves a sequence frame by frame, each warm-started from the previous solution.
 
@@ -262,6 +263,9 @@ def solve_sequence(
       z0: ``[nz]`` start of the first valid frame (the q0 heuristic).
       mask: ``[T]`` 1 for frames to solve; other frames hold the last solution.
       config: solver settings (static).
+      temporal_weight: optional ``[T]`` factor on ``alpha`` per frame (default 1): where the
+        targets carry no jitter (a held object's stabilised grasp) the temporal term only
+        makes the solution lag behind them.
 
     Returns:
       ``(z [T, nz], SolveInfo)`` with ``[T]`` fields.
@@ -271,10 +275,10 @@ def solve_sequence(
 
     def step(carry, xs):
         z_prev, started = carry
-        target, valid = xs
+        target, valid, weight = xs
         budget = jnp.where(started, config.max_iters, config.first_frame_iters)
         fun = functools.partial(
-            frame_objective, problem, target=target, z_prev=z_prev, temporal=started.astype(z0.dtype)
+            frame_objective, problem, target=target, z_prev=z_prev, temporal=started.astype(z0.dtype) * weight
         )
         z, info = lm_minimize(lambda zz: fun(zz), z_prev, space.lower, space.upper, budget, config)
         z = jnp.where(valid, z, z_prev)
@@ -295,7 +299,8 @@ def solve_sequence(
         return (z, started | valid), (z, out)
 
     init = (z0, jnp.asarray(False))
-    _, (zs, info) = jax.lax.scan(step, init, (targets, mask.astype(bool)))
+    weight = jnp.ones(mask.shape, z0.dtype) if temporal_weight is None else temporal_weight.astype(z0.dtype)
+    _, (zs, info) = jax.lax.scan(step, init, (targets, mask.astype(bool), weight))
     return zs, info
 
 
@@ -306,6 +311,11 @@ def solve_batch(
     z0: jax.Array,
     mask: jax.Array,
     config: SolverConfig,
+    temporal_weight: jax.Array | None = None,
 ) -> tuple[jax.Array, SolveInfo]:
-    """:func:`solve_sequence` vmapped over a leading ``[B]`` axis of targets, z0 and mask."""
-    return jax.vmap(solve_sequence, in_axes=(None, 0, 0, 0, None))(problem, targets, z0, mask, config)
+    """:func:`solve_sequence` vmapped over a leading ``[B]`` axis of targets, z0, mask and
+    ``temporal_weight`` (optional ``[B, T]``)."""
+    if temporal_weight is None:
+        temporal_weight = jnp.ones(mask.shape, z0.dtype)
+    return jax.vmap(solve_sequence, in_axes=(None, 0, 0, 0, None, 0))(problem, targets, z0, mask, config,
+                                                                       temporal_weight)

@@ -99,9 +99,24 @@ def test_temporal_term_reduces_jerk(model):
         zs, info = solve_batch(problem, noisy, z[:, 0], mask, default_config().solver)
         jerks[alpha] = _jerk(problem.space.to_q(zs))
         errors[alpha] = float(np.mean(info.tsv_error))
+        if alpha:
+            # a per-frame factor 1 is the default; 0 on the second half solves those frames as
+            # alpha = 0 does (the same program: alpha and the factor are traced)
+            weight = np.ones((B, T), np.float32)
+            z1, _ = solve_batch(problem, noisy, z[:, 0], mask, default_config().solver, jnp.asarray(weight))
+            np.testing.assert_allclose(np.asarray(z1), np.asarray(zs), atol=1e-6)
+            weight[:, T // 2:] = 0.0
+            z_half, _ = solve_batch(problem, noisy, z[:, 0], mask, default_config().solver, jnp.asarray(weight))
+            np.testing.assert_allclose(np.asarray(z_half)[:, :T // 2], np.asarray(zs)[:, :T // 2], atol=1e-6)
+        else:
+            z_free = np.asarray(zs)
     assert jerks[8e-3] < 0.8 * jerks[0.0], jerks
     # the smoother solution fits the noisy targets a little worse, not much worse
     assert errors[0.0] <= errors[8e-3] < errors[0.0] + 5e-3, errors
+    # without the term the second half follows the noise: it drifts back to alpha = 0's
+    # solution (the same targets; only the start of the half differs)
+    half = problem.space.to_q(jnp.asarray(z_half))[:, T // 2:]
+    assert _jerk(half) > 0.9 * _jerk(problem.space.to_q(jnp.asarray(z_free))[:, T // 2:]), "weight 0 kept the term"
 
 
 def test_masked_frames_hold_the_last_solution(model):
@@ -180,6 +195,10 @@ def test_bad_input_raises(model):
         retarget_batch(model, bad, has_wrist=False)
     with pytest.raises(ValueError, match="no valid frame"):
         retarget_batch(model, kp, has_wrist=False, mask=np.zeros((2, 5)))
+    with pytest.raises(ValueError, match=r"temporal_weight .* \[B, T\] = \(2, 5\)"):
+        retarget_batch(model, kp, has_wrist=False, temporal_weight=np.ones((2, 4)))
+    with pytest.raises(ValueError, match="temporal_weight must be finite, >= 0"):
+        retarget_batch(model, kp, has_wrist=False, temporal_weight=-np.ones((2, 5)))
     with pytest.raises(ValueError, match="unknown objective"):
         build_problem(model, dataclasses.replace(default_config(), objective="nope"), use_wrist=False)
     with pytest.raises(ValueError, match="fixed_arm_qpos"):
