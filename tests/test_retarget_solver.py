@@ -100,8 +100,8 @@ def test_temporal_term_reduces_jerk(model):
         jerks[alpha] = _jerk(problem.space.to_q(zs))
         errors[alpha] = float(np.mean(info.tsv_error))
         if alpha:
-            # a per-frame factor 1 is the default; 0 on the second half solves those frames as
-            # alpha = 0 does (the same program: alpha and the factor are traced)
+            # a per-frame factor of 1 everywhere is the default; 0 on the second half leaves
+            # the first half as it was
             weight = np.ones((B, T), np.float32)
             z1, _ = solve_batch(problem, noisy, z[:, 0], mask, default_config().solver, jnp.asarray(weight))
             np.testing.assert_allclose(np.asarray(z1), np.asarray(zs), atol=1e-6)
@@ -113,8 +113,7 @@ def test_temporal_term_reduces_jerk(model):
     assert jerks[8e-3] < 0.8 * jerks[0.0], jerks
     # the smoother solution fits the noisy targets a little worse, not much worse
     assert errors[0.0] <= errors[8e-3] < errors[0.0] + 5e-3, errors
-    # without the term the second half follows the noise: it drifts back to alpha = 0's
-    # solution (the same targets; only the start of the half differs)
+    # without the term the second half follows the noise as alpha = 0's solution does
     half = problem.space.to_q(jnp.asarray(z_half))[:, T // 2:]
     assert _jerk(half) > 0.9 * _jerk(problem.space.to_q(jnp.asarray(z_free))[:, T // 2:]), "weight 0 kept the term"
 
