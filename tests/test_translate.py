@@ -56,23 +56,23 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.027, can 0.043, mustard
-# 0.038, sugar box 0.023, clamp 0.070 rad; arm error 0.80-1.01 cm; fingertip check 0.97-1.0, the
-# mug 0.88 and the clamp 0.32, whose hold starts at the lift now (an early hold, set off by the
-# pose noise, used to make the whole demo rigid on the clamp); max penetration 0-4.3 mm, sugar
-# box 10 mm, clamp 7.8 mm; the 100-demo figures are in BENCHMARKS.md), with margin. Of these 3
-# demos the replays lift the mug, the can and one or two clamps, not the bottle or the box: the
-# second clamp demo's replay lifts it by 1.9 cm on one of our CPUs and by just over 2 cm on another
-# (the contact-rich replay amplifies float-level differences of the compiled code), so the clamp's
-# gate here is one lift in three, as the mug's and the can's; the 100-demo rate is 64 %.
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.032, can 0.043, mustard
+# 0.037, sugar box 0.040, clamp 0.079 rad; arm error 0.84-1.07 cm; fingertip check 0.99-1.0, the
+# clamp 0.42, whose hold starts at the lift; max penetration 0-1.1 mm since the retargeting's
+# temporal term is off on held frames (before: sugar box 10 mm, clamp 7.8 mm); the 100-demo
+# figures are in BENCHMARKS.md), with margin. Of these 3 demos the replays lift the mug, the can
+# and the clamps, not the bottle or the box: a clamp demo's replay once lifted it by 1.9 cm on one
+# of our CPUs and by just over 2 cm on another (the contact-rich replay amplifies float-level
+# differences of the compiled code), so the clamp's gate here is one lift in three, as the mug's
+# and the can's; the 100-demo rate is 54 %.
 GATES = {
     "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
                     "large_clamp": 0.10},
     "arm_error": 0.012,
-    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.01,
-                    "mustard_bottle": 0.01, "sugar_box": 0.015},
+    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.005,
+                    "mustard_bottle": 0.005, "sugar_box": 0.005},
     "hold_pass": {"mug": 0.85, "tomato_soup_can": 0.95, "mustard_bottle": 0.95, "sugar_box": 0.95,
-                  "large_clamp": 0.25},
+                  "large_clamp": 0.35},
     "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
              "large_clamp": 1 / NUM},
 }
