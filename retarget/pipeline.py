@@ -107,16 +107,16 @@ def retarget_batch(
         if jf.shape != kp.shape[:2] + (16, 4, 4):
             raise ValueError(f"joint_frames must be [B, T, 16, 4, 4] = {kp.shape[:2] + (16, 4, 4)}, got {jf.shape}")
         jf = np.where((m > 0)[..., None, None, None], np.nan_to_num(jf), np.eye(4, dtype=np.float32))
-    if temporal_weight is None:
-        tw = np.ones_like(m)
-    else:
+    tw = None
+    if temporal_weight is not None:
         tw = np.asarray(temporal_weight, np.float32)
         if tw.shape != m.shape or not np.isfinite(tw).all() or (tw < 0).any():
             raise ValueError(f"temporal_weight must be finite, >= 0 and [B, T] = {m.shape}, got shape {tw.shape}")
+        tw = jnp.asarray(tw)
     problem = build_problem(mj_model, config, use_wrist=has_wrist)
     first = np.argmax(m > 0, axis=1).astype(np.int32)
     targets, z0 = _prepare(problem, jnp.asarray(kp), None if jf is None else jnp.asarray(jf), jnp.asarray(first), config.init)
-    z, info = solve_batch(problem, targets, z0, jnp.asarray(m), config.solver, jnp.asarray(tw))
+    z, info = solve_batch(problem, targets, z0, jnp.asarray(m), config.solver, tw)
     return problem.space.to_q(z), info
 
 

@@ -315,7 +315,5 @@ def solve_batch(
 ) -> tuple[jax.Array, SolveInfo]:
     """:func:`solve_sequence` vmapped over a leading ``[B]`` axis of targets, z0, mask and
     ``temporal_weight`` (optional ``[B, T]``)."""
-    if temporal_weight is None:
-        temporal_weight = jnp.ones(mask.shape, z0.dtype)
     return jax.vmap(solve_sequence, in_axes=(None, 0, 0, 0, None, 0))(problem, targets, z0, mask, config,
                                                                        temporal_weight)
