@@ -52,7 +52,7 @@ def test_synthetic_demos_pass_the_gates(obj):
     # hold phase: fingertips on the object, none deep inside it
     assert s["hold_frames_checked"] > 0, s
     assert s["hold_contact_pass_fraction"] >= GATES["hold_pass"][obj], s
-    assert s["hold_max_penetration_m"] <= GATES["penetration"][obj], s
+    assert s["hold_max_penetration_m"] <= GATES["penetration"], s
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
@@ -69,8 +69,7 @@ GATES = {
     "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
                     "large_clamp": 0.10},
     "arm_error": 0.012,
-    "penetration": {"mug": 0.005, "tomato_soup_can": 0.005, "large_clamp": 0.005,
-                    "mustard_bottle": 0.005, "sugar_box": 0.005},
+    "penetration": 0.005,
     "hold_pass": {"mug": 0.85, "tomato_soup_can": 0.95, "mustard_bottle": 0.95, "sugar_box": 0.95,
                   "large_clamp": 0.35},
     "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
