@@ -1,6 +1,9 @@
 """Behaviour cloning: MSE between the policy mean and the demo actions (mjrl ``BC``).
 
 Used as the ``bc`` trainer (one epoch per iteration) and as DAPG's optional pre-training.
+With ``BCConfig.normalize`` the fit runs on demo-normalised inputs and outputs (mjrl's
+``set_transformations``, which DexMV's BC pre-training applies) and the result is folded back
+into a plain MLP (:func:`algos.networks.fold_normalization`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,21 @@ def bc_loss(policy_params: dict, batch: tuple[jax.Array, jax.Array]) -> jax.Arra
     return jnp.mean((mean - actions) ** 2)
 
 
+# Floor of the normalisation's per-dimension std (m, rad or normalised action units): a
+# dimension nearly constant across the demos is not amplified more than 100x in rollouts.
+MIN_NORM_STD = 1e-2
+
+Normalization = tuple  # (obs_shift [obs], obs_scale [obs], act_shift [act], act_scale [act])
+
+
+def demo_normalization(obs: jax.Array, actions: jax.Array) -> Normalization:
+    """Mean and std (floored at :data:`MIN_NORM_STD`) of ``obs [M, obs]`` and ``actions [M, act]``."""
+    def stats(x):
+        return jnp.mean(x, axis=0), jnp.maximum(jnp.std(x, axis=0), MIN_NORM_STD)
+
+    return (*stats(obs), *stats(actions))
+
+
 def log_std_from_demos(actions: jax.Array, min_log_std: float) -> jax.Array:
     """log of the per-dimension demo action std ``[act]``, floored at ``min_log_std``."""
     return jnp.maximum(jnp.log(jnp.std(actions, axis=0) + 1e-8), min_log_std)
@@ -34,18 +52,23 @@ def fit_epochs(
     actions: jax.Array,
     epochs: int,
     batch_size: int,
+    norm: Normalization | None = None,
 ) -> tuple[dict, optax.OptState, jax.Array]:
     """``epochs`` shuffled epochs of minibatch Adam on the BC loss.
 
     Args:
       obs: ``[M, obs]`` demo states; actions: ``[M, act]`` demo actions.
+      norm: if given, ``policy_params`` act on normalised values (the loss is still the MSE
+        in action units, as mjrl's); fold them with :func:`networks.fold_normalization`.
 
     Returns:
       params, opt_state and the mean loss.
     """
     idx = common.epoch_indices(key, obs.shape[0], batch_size, epochs)
+    loss = bc_loss if norm is None else (
+        lambda p, batch: bc_loss(networks.fold_normalization(p, *norm), batch))
     return common.fit(
-        bc_loss,
+        loss,
         optimizer,
         policy_params,
         opt_state,
@@ -62,12 +85,19 @@ def pretrain(
     cfg: BCConfig,
     min_log_std: float,
 ) -> dict:
-    """``cfg.epochs`` epochs of BC from a fresh Adam; sets log_std from the demos if asked."""
+    """``cfg.epochs`` epochs of BC from a fresh Adam; sets log_std from the demos if asked.
+
+    With ``cfg.normalize`` the fresh ``policy_params`` are read as acting on normalised values
+    (so their near-zero initial output is the mean demo action) and are returned folded.
+    """
     optimizer = common.adam(cfg.learning_rate)
+    norm = demo_normalization(obs, actions) if cfg.normalize else None
     policy_params, _, _ = fit_epochs(
         policy_params, optimizer.init(policy_params), optimizer, key, obs, actions,
-        cfg.epochs, cfg.batch_size,
+        cfg.epochs, cfg.batch_size, norm,
     )
+    if norm is not None:
+        policy_params = networks.fold_normalization(policy_params, *norm)
     if cfg.set_log_std:
         policy_params = dict(policy_params, log_std=log_std_from_demos(actions, min_log_std))
     return policy_params

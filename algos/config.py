@@ -68,9 +68,12 @@ class BCConfig:
     epochs: int = 5  # used by DAPG's bc_init; the ``bc`` trainer runs one epoch per iteration
     batch_size: int = 32
     learning_rate: float = 1e-3
-    # The reference also sets input/output normalisation from demo statistics. The policy here
-    # has none (like every released DexMV policy), so only log_std = log(demo action std) is set.
-    set_log_std: bool = True
+    # Fit on demo-normalised inputs and outputs (mean/std), as the reference's BC pre-training
+    # does with mjrl's transformations; the result is folded into the plain MLP, so the policy
+    # keeps the released DexMV format. Off by default: the committed results were trained
+    # without it, and on the mug it did not make BC alone succeed (RESULTS.md).
+    normalize: bool = False
+    set_log_std: bool = True  # log_std = log(demo action std), as the reference
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,42 @@ def policy_apply(params: dict, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     return mlp_apply(params["mlp"], obs, "tanh"), params["log_std"]
 
 
+def fold_normalization(
+    params: dict, obs_shift: jax.Array, obs_scale: jax.Array, act_shift: jax.Array, act_scale: jax.Array
+) -> dict:
+    """The plain policy equal to ``params`` applied between input and output normalisation.
+
+    ``mean(obs) = mlp((obs - obs_shift) / obs_scale) * act_scale + act_shift`` (mjrl's
+    ``in_shift``/``out_scale`` transformations) becomes one MLP by rescaling the first layer's
+    rows and the last layer's columns, so a normalised policy keeps the released DexMV format
+    and the rest of the code never sees the statistics. The reparameterisation is linear in the
+    weights, so natural-gradient (TRPO) steps after it are the same up to the CG damping.
+
+    Args:
+      params: policy parameters (:func:`policy_init`), read as acting on normalised values.
+      obs_shift, obs_scale: ``[obs]``; act_shift, act_scale: ``[act]`` (scales > 0).
+    """
+    mlp = [dict(layer) for layer in params["mlp"]]
+    first = mlp[0]
+    w = first["w"] / obs_scale[:, None]
+    mlp[0] = {"w": w, "b": first["b"] - obs_shift @ w}
+    last = mlp[-1]
+    mlp[-1] = {"w": last["w"] * act_scale, "b": last["b"] * act_scale + act_shift}
+    return dict(params, mlp=mlp)
+
+
+def unfold_normalization(
+    params: dict, obs_shift: jax.Array, obs_scale: jax.Array, act_shift: jax.Array, act_scale: jax.Array
+) -> dict:
+    """The inverse of :func:`fold_normalization` (same arguments)."""
+    mlp = [dict(layer) for layer in params["mlp"]]
+    last = mlp[-1]
+    mlp[-1] = {"w": last["w"] / act_scale, "b": (last["b"] - act_shift) / act_scale}
+    first = mlp[0]
+    mlp[0] = {"w": first["w"] * obs_scale[:, None], "b": first["b"] + obs_shift @ first["w"]}
+    return dict(params, mlp=mlp)
+
+
 def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, action: jax.Array) -> jax.Array:
     """Log density of ``action`` ``[..., act]`` under a diagonal Gaussian -> ``[...]``."""
     z = (action - mean) * jnp.exp(-log_std)

@@ -416,19 +416,27 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
 def _bc_fns(cfg: BCTrainConfig, flat: FlatDemos, new_policy, emit):
     demo_obs, demo_actions = jnp.asarray(flat.obs), jnp.asarray(flat.actions)
     optimizer = common.adam(cfg.bc.learning_rate)
+    norm = bc.demo_normalization(demo_obs, demo_actions) if cfg.bc.normalize else None
+    # The state holds the plain (folded) policy; Adam runs on the normalised parameters.
+    fold, unfold = (
+        (lambda p: p, lambda p: p) if norm is None else
+        (lambda p: networks.fold_normalization(p, *norm), lambda p: networks.unfold_normalization(p, *norm))
+    )
 
     def init(key, hparams):
         k_pol, key = jax.random.split(key)
         policy = new_policy(k_pol)
         if cfg.bc.set_log_std:
             policy = dict(policy, log_std=bc.log_std_from_demos(demo_actions, cfg.policy.min_log_std))
-        return _fresh_state(policy, hparams, key, policy_opt=optimizer.init(policy))
+        return _fresh_state(fold(policy), hparams, key, policy_opt=optimizer.init(policy))
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:
         key, k = jax.random.split(state.key)
         policy, opt, loss = bc.fit_epochs(
-            state.policy, state.policy_opt, optimizer, k, demo_obs, demo_actions, 1, cfg.bc.batch_size
+            unfold(state.policy), state.policy_opt, optimizer, k, demo_obs, demo_actions, 1,
+            cfg.bc.batch_size, norm,
         )
+        policy = fold(policy)
         metrics = {"iteration": state.iteration, "bc/loss": loss}
         emit(metrics)
         new_state = state.replace(

@@ -157,8 +157,9 @@ def test_gail_learns(env, demos):
     assert np.all((metrics["train"]["gail/score_mean"] > 0) & (metrics["train"]["gail/score_mean"] < 1))
 
 
-def test_bc_learns(env, demos):
-    cfg = apply_overrides(_config("bc"), ["num_iters=20"])
+@pytest.mark.parametrize("normalize", [False, True])
+def test_bc_learns(env, demos, normalize):
+    cfg = apply_overrides(_config("bc"), ["num_iters=20", f"bc.normalize={str(normalize).lower()}"])
     _, metrics = _run(cfg, env, demos, _keys())
     ret, success = _final_eval(metrics)
     assert ret > 25.0 and success > 0.9, (ret, success)

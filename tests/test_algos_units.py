@@ -11,7 +11,7 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 import algos
-from algos import checkpoint, common, demos as demos_lib, networks, soil, trpo
+from algos import bc, checkpoint, common, demos as demos_lib, networks, soil, trpo
 from algos.config import validate
 from algos.dapg import dapg_term
 from dexmv_jax.config import ConfigError, apply_overrides
@@ -164,6 +164,35 @@ def test_dapg_term_raises_demo_log_likelihood():
         new, state, info = update(new, state, batch)
         assert float(info.step_fraction) > 0
     assert demo_ll(new) > before + 0.05
+
+
+@pytest.mark.parametrize("hidden", [(8, 8), ()])
+def test_folded_normalisation_equals_the_normalised_policy(hidden):
+    ks = jax.random.split(jax.random.key(0), 6)
+    params = networks.policy_init(ks[0], 4, 3, hidden, 0.0, 1.0)
+    norm = (jax.random.normal(ks[1], (4,)), jnp.exp(jax.random.normal(ks[2], (4,))),
+            jax.random.normal(ks[3], (3,)), jnp.exp(jax.random.normal(ks[4], (3,))))
+    obs = jax.random.normal(ks[5], (7, 4))
+    expected = networks.policy_apply(params, (obs - norm[0]) / norm[1])[0] * norm[3] + norm[2]
+    folded = networks.fold_normalization(params, *norm)
+    np.testing.assert_allclose(networks.policy_apply(folded, obs)[0], expected, rtol=1e-5, atol=1e-5)
+    back = networks.unfold_normalization(folded, *norm)
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(params)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_bc_normalisation_fits_badly_scaled_demos():
+    """Inputs offset by 5 with a 0.01 spread: five epochs fit them only on normalised values."""
+    obs = 5.0 + 0.01 * np.asarray(jax.random.normal(jax.random.key(1), (2000, 4)))
+    act = np.tanh(100.0 * (obs[:, :2] - 5.0))
+    losses = {}
+    for normalize in (False, True):
+        params = networks.policy_init(jax.random.key(0), 4, 2, (16, 16), 0.0, 0.01)
+        cfg = dataclasses.replace(algos.default_config("bc").bc, normalize=normalize)
+        fitted = bc.pretrain(jax.random.key(2), params, jnp.asarray(obs), jnp.asarray(act), cfg, -3.0)
+        losses[normalize] = float(bc.bc_loss(fitted, (jnp.asarray(obs), jnp.asarray(act))))
+    # The returned policy is plain (it acts on raw observations) in both cases.
+    assert losses[True] < 0.05 * np.var(act) < losses[False], losses
 
 
 # ----------------------------------------------------------------------------- SOIL
