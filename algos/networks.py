@@ -83,7 +83,9 @@ def fold_normalization(
     ``in_shift``/``out_scale`` transformations) becomes one MLP by rescaling the first layer's
     rows and the last layer's columns, so a normalised policy keeps the released DexMV format
     and the rest of the code never sees the statistics. The reparameterisation is linear in the
-    weights, so natural-gradient (TRPO) steps after it are the same up to the CG damping.
+    weights, so exact natural-gradient steps after it are unchanged; TRPO's damped, 10-iteration
+    CG solve converges differently on the folded weights, so its steps differ from mjrl's, which
+    keeps the normalisation in the network during RL.
 
     Args:
       params: policy parameters (:func:`policy_init`), read as acting on normalised values.
