@@ -38,9 +38,9 @@ def demo_normalization(obs: jax.Array, actions: jax.Array) -> Normalization:
     return (*stats(obs), *stats(actions))
 
 
-def log_std_from_demos(actions: jax.Array, min_log_std: float) -> jax.Array:
-    """log of the per-dimension demo action std ``[act]``, floored at ``min_log_std``."""
-    return jnp.maximum(jnp.log(jnp.std(actions, axis=0) + 1e-8), min_log_std)
+def log_std_from_demos(actions: jax.Array, min_log_std: float, offset: float = 0.0) -> jax.Array:
+    """log of the per-dimension demo action std plus ``offset`` ``[act]``, floored at ``min_log_std``."""
+    return jnp.maximum(jnp.log(jnp.std(actions, axis=0) + 1e-8) + offset, min_log_std)
 
 
 def fit_epochs(
@@ -99,5 +99,5 @@ def pretrain(
     if norm is not None:
         policy_params = networks.fold_normalization(policy_params, *norm)
     if cfg.set_log_std:
-        policy_params = dict(policy_params, log_std=log_std_from_demos(actions, min_log_std))
+        policy_params = dict(policy_params, log_std=log_std_from_demos(actions, min_log_std, cfg.log_std_offset))
     return policy_params

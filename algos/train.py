@@ -427,7 +427,8 @@ def _bc_fns(cfg: BCTrainConfig, flat: FlatDemos, new_policy, emit):
         k_pol, key = jax.random.split(key)
         policy = new_policy(k_pol)
         if cfg.bc.set_log_std:
-            policy = dict(policy, log_std=bc.log_std_from_demos(demo_actions, cfg.policy.min_log_std))
+            policy = dict(policy, log_std=bc.log_std_from_demos(
+                demo_actions, cfg.policy.min_log_std, cfg.bc.log_std_offset))
         return _fresh_state(fold(policy), hparams, key, policy_opt=optimizer.init(policy))
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:

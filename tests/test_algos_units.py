@@ -195,6 +195,12 @@ def test_bc_normalisation_fits_badly_scaled_demos():
     assert losses[True] < 0.05 * np.var(act) < losses[False], losses
 
 
+def test_bc_log_std_offset_and_floor():
+    actions = jnp.stack([0.5 * jnp.array([1.0, -1.0] * 50), 0.01 * jnp.array([1.0, -1.0] * 50)], -1)
+    np.testing.assert_allclose(bc.log_std_from_demos(actions, -3.0), [np.log(0.5), -3.0], rtol=1e-5)
+    np.testing.assert_allclose(bc.log_std_from_demos(actions, -3.0, -1.0), [np.log(0.5) - 1.0, -3.0], rtol=1e-5)
+
+
 # ----------------------------------------------------------------------------- SOIL
 
 
