@@ -38,9 +38,26 @@ def demo_normalization(obs: jax.Array, actions: jax.Array) -> Normalization:
     return (*stats(obs), *stats(actions))
 
 
+def fold(policy_params: dict, norm: Normalization | None) -> dict:
+    """The plain policy of normalised ``policy_params`` (unchanged when ``norm`` is None)."""
+    return policy_params if norm is None else networks.fold_normalization(policy_params, *norm)
+
+
+def unfold(policy_params: dict, norm: Normalization | None) -> dict:
+    """The inverse of :func:`fold`."""
+    return policy_params if norm is None else networks.unfold_normalization(policy_params, *norm)
+
+
 def log_std_from_demos(actions: jax.Array, min_log_std: float, offset: float = 0.0) -> jax.Array:
     """log of the per-dimension demo action std plus ``offset`` ``[act]``, floored at ``min_log_std``."""
     return jnp.maximum(jnp.log(jnp.std(actions, axis=0) + 1e-8) + offset, min_log_std)
+
+
+def with_demo_log_std(policy_params: dict, actions: jax.Array, cfg: BCConfig, min_log_std: float) -> dict:
+    """``policy_params`` with log_std set from the demo ``actions [M, act]`` if ``cfg.set_log_std``."""
+    if not cfg.set_log_std:
+        return policy_params
+    return dict(policy_params, log_std=log_std_from_demos(actions, min_log_std, cfg.log_std_offset))
 
 
 def fit_epochs(
@@ -59,16 +76,14 @@ def fit_epochs(
     Args:
       obs: ``[M, obs]`` demo states; actions: ``[M, act]`` demo actions.
       norm: if given, ``policy_params`` act on normalised values (the loss is still the MSE
-        in action units, as mjrl's); fold them with :func:`networks.fold_normalization`.
+        in action units, as mjrl's); fold them with :func:`fold`.
 
     Returns:
       params, opt_state and the mean loss.
     """
     idx = common.epoch_indices(key, obs.shape[0], batch_size, epochs)
-    loss = bc_loss if norm is None else (
-        lambda p, batch: bc_loss(networks.fold_normalization(p, *norm), batch))
     return common.fit(
-        loss,
+        lambda p, batch: bc_loss(fold(p, norm), batch),
         optimizer,
         policy_params,
         opt_state,
@@ -96,8 +111,4 @@ def pretrain(
         policy_params, optimizer.init(policy_params), optimizer, key, obs, actions,
         cfg.epochs, cfg.batch_size, norm,
     )
-    if norm is not None:
-        policy_params = networks.fold_normalization(policy_params, *norm)
-    if cfg.set_log_std:
-        policy_params = dict(policy_params, log_std=log_std_from_demos(actions, min_log_std, cfg.log_std_offset))
-    return policy_params
+    return with_demo_log_std(fold(policy_params, norm), actions, cfg, min_log_std)

@@ -418,26 +418,19 @@ def _bc_fns(cfg: BCTrainConfig, flat: FlatDemos, new_policy, emit):
     optimizer = common.adam(cfg.bc.learning_rate)
     norm = bc.demo_normalization(demo_obs, demo_actions) if cfg.bc.normalize else None
     # The state holds the plain (folded) policy; Adam runs on the normalised parameters.
-    fold, unfold = (
-        (lambda p: p, lambda p: p) if norm is None else
-        (lambda p: networks.fold_normalization(p, *norm), lambda p: networks.unfold_normalization(p, *norm))
-    )
 
     def init(key, hparams):
         k_pol, key = jax.random.split(key)
-        policy = new_policy(k_pol)
-        if cfg.bc.set_log_std:
-            policy = dict(policy, log_std=bc.log_std_from_demos(
-                demo_actions, cfg.policy.min_log_std, cfg.bc.log_std_offset))
-        return _fresh_state(fold(policy), hparams, key, policy_opt=optimizer.init(policy))
+        policy = bc.with_demo_log_std(new_policy(k_pol), demo_actions, cfg.bc, cfg.policy.min_log_std)
+        return _fresh_state(bc.fold(policy, norm), hparams, key, policy_opt=optimizer.init(policy))
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:
         key, k = jax.random.split(state.key)
         policy, opt, loss = bc.fit_epochs(
-            unfold(state.policy), state.policy_opt, optimizer, k, demo_obs, demo_actions, 1,
+            bc.unfold(state.policy, norm), state.policy_opt, optimizer, k, demo_obs, demo_actions, 1,
             cfg.bc.batch_size, norm,
         )
-        policy = fold(policy)
+        policy = bc.fold(policy, norm)
         metrics = {"iteration": state.iteration, "bc/loss": loss}
         emit(metrics)
         new_state = state.replace(
