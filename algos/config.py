@@ -76,8 +76,8 @@ class BCConfig:
     set_log_std: bool = True  # log_std = log(demo action std), as the reference
     # Added to that log_std. The demos' action spread is a poor exploration scale for a grasp:
     # the committed DAPG can policy keeps its grasp under its own log_std (the hand on the can
-    # in 80 % of the steps) but loses it under log(demo action std) (7 %); with -1.0 added it
-    # keeps it (81 %). RESULTS.md has the measurement; 0 is the reference's value.
+    # in 80 % of the steps) but loses it under log(demo action std) (6 %); with -1.0 added it
+    # keeps it (82 %). BENCHMARKS.md has the measurement; 0 is the reference's value.
     log_std_offset: float = 0.0
 
 
