@@ -36,14 +36,27 @@ class DemoConfig:
 
     ``source``: ``"synthetic"`` (human demos from the generator, translated to the robot),
     a DexMV-format directory of human poses (translated), or a robot-demo ``.npz`` written
-    by ``experiments.translate`` (used as is).
+    by ``experiments.translate`` (used as is). ``start``, ``states`` and ``keep`` are the
+    translation's settings of the same names (``experiments.translate`` module docstring):
+    where the robot starts, which states the dataset holds, which demos it keeps.
     """
 
     source: str = "synthetic"
-    num: int = 100
+    num: int = 100  # human demos translated (``keep`` may keep fewer)
     noise: str = "2cam_post"  # the paper's default pose-estimation setting
     objective: str = "vector"  # retargeting objective: vector | fingertip | position
     seed: int = 0
+    start: str = "demo"  # demo | env
+    states: str = "reference"  # reference | replay
+    keep: str = "all"  # all | lifted | success
+
+    def __post_init__(self):
+        from experiments import translate
+
+        for name, valid in (("start", translate.START_RULES), ("states", translate.STATE_SOURCES),
+                            ("keep", translate.KEEP_RULES)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown demos.{name}={getattr(self, name)!r}; valid: {list(valid)}")
 
 
 @dataclasses.dataclass(frozen=True)

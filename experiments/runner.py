@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from pathlib import Path
 from typing import Any
@@ -39,9 +41,11 @@ def obtain_demos(cfg: common.ExperimentConfig, env, directory: Path):
     from experiments import translate
 
     t0 = time.perf_counter()
+    tcfg = dataclasses.replace(translate.default_config(cfg.demos.objective), start=cfg.demos.start,
+                               states=cfg.demos.states, keep=cfg.demos.keep)
     dataset, summary = translate.translate(cfg.task, cfg.obj, source, env=env, num=cfg.demos.num,
                                            noise=cfg.demos.noise, objective=cfg.demos.objective,
-                                           seed=cfg.demos.seed)
+                                           seed=cfg.demos.seed, cfg=tcfg)
     translate.save_dataset(cached, dataset)
     print(f"translated {dataset['actions'].shape[0]} demos from {source} in "
           f"{time.perf_counter() - t0:.1f} s -> {cached}", flush=True)

@@ -22,7 +22,14 @@ poses are interpolated to 100 Hz; the relocate target is the hindsight goal (las
 position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
 DexMV-style translation). Observations and rewards are the env's own, computed on the demo
-states.
+states: by default the reference motion (DexMV's: the retargeted robot joints, the object on
+its measured path); ``states=replay`` takes the tracked replay's simulated states instead, the
+ones the actions reproduce open loop, so every (observation, action) pair is one the env can
+produce. ``start=env`` fades the robot in from the env's reset pose over the first
+``start_blend`` seconds of the kept steps (episodes start there; the human hand starts
+anywhere), and ``keep=lifted|success`` keeps only the demos whose open-loop replay lifts the
+object by 2 cm or ends in the env's success; the summary reports how many of how many were
+kept, and the gates are measured on all of them against the reference motion.
 
 Tasks (:data:`TASK_RULES`): relocate (any of the five objects; target = hindsight goal), pour
 (the mug; the demo is shifted so that the mug ends above the env's tank, the pouring site is
@@ -218,6 +225,29 @@ class TranslateConfig:
     grasp: GraspConfig = GraspConfig()
     track: Any = None  # retarget.tracking.TrackConfig (filled by default_config)
     synth_speed: float = 0.0  # pace of synthetic demos; 0 = the task's (TaskRules.synth_speed)
+    # "demo": the robot starts at the first retargeted pose; "env": at the env's reset pose,
+    # blended into the demo over ``start_blend`` seconds (:func:`blend_start`)
+    start: str = "demo"
+    start_blend: float = 0.8
+    # the dataset's states: "reference" (the retargeted motion with the object on its measured
+    # path, as DexMV) or "replay" (the tracked replay's simulated states, those the actions
+    # reproduce open loop)
+    states: str = "reference"
+    # which demos the dataset keeps: "all", or those whose open-loop replay "lifted" the
+    # object by >= 2 cm or ended in the env's "success"
+    keep: str = "all"
+
+    def __post_init__(self):
+        for name, valid in (("start", START_RULES), ("states", STATE_SOURCES), ("keep", KEEP_RULES)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name}={getattr(self, name)!r}; valid: {list(valid)}")
+        if self.start_blend <= 0:
+            raise ValueError(f"start_blend must be > 0 seconds, got {self.start_blend}")
+
+
+START_RULES = ("demo", "env")
+STATE_SOURCES = ("reference", "replay")
+KEEP_RULES = ("all", "lifted", "success")
 
 
 def default_config(objective: str = "vector") -> TranslateConfig:
@@ -746,6 +776,37 @@ def _normalize(m, ctrl: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, floa
 # ----------------------------------------------------------------------------- translation
 
 
+def blend_start(q: np.ndarray, start_q: np.ndarray, first: np.ndarray, frames: float) -> np.ndarray:
+    """Robot trajectories that start at a given pose (the env's reset pose) and fade into the demo.
+
+    Frame ``t`` of sequence ``i`` becomes ``w start_q + (1 - w) q[i, t]`` with ``w`` a
+    minimum-jerk fade from 1 at frame ``first[i]`` (and before it) to 0 at ``first[i] +
+    frames``: a convex combination of two poses within the joint limits stays within them.
+    It is applied before the spline, so inverse dynamics sees the fade's accelerations.
+
+    Why: the env's episodes start from its reset pose (relocate: the hand at qpos 0, fingers
+    straight), while a human demo starts wherever the person's hand was; a policy cloned
+    from demos that never visit the reset pose starts out of their distribution.
+
+    Args:
+      q: ``[N, T, n]`` robot joints at the video rate; start_q: ``[n]`` the start pose.
+      first: ``[N]`` the (fractional) frame at which each demo's kept part begins.
+      frames: length of the fade in frames (> 0).
+    """
+    s = np.clip((np.arange(q.shape[1])[None, :] - np.asarray(first, np.float64)[:, None]) / frames, 0.0, 1.0)
+    w = (1.0 - (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5))[..., None]
+    return (w * start_q + (1.0 - w) * q).astype(q.dtype)
+
+
+def _kept_start_frame(mask: np.ndarray, fps: float, dt: float, horizon: int, rule: str) -> np.ndarray:
+    """``[N]`` video frame at which each demo's control steps kept by the horizon rule begin."""
+    T = mask.shape[1]
+    last = (T - 1 - np.argmax(mask[:, ::-1] > 0, axis=1)) / fps  # s, the last valid frame
+    steps = np.floor(last / dt + 1e-6).astype(int) + 1
+    start = np.maximum(steps - horizon, 0) if rule == "tail" else np.zeros_like(steps)
+    return start * dt * fps
+
+
 def align_demos(demos, rules: TaskRules, env):
     """The task's frame alignment (:class:`TaskRules` ``align``): a horizontal shift per demo."""
     if rules.align is None:
@@ -778,8 +839,9 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     Returns:
       ``(dataset, summary)``: ``dataset`` has ``observations [N, H, obs]``, ``actions [N, H, 30]``,
       ``rewards [N, H]``, ``qpos [N, H, nq]``, ``qvel [N, H, nv]``, ``target [N, 3]`` (the
-      mocap marker), ``held [N, H]`` (the hold weights), ``mask [N, H]`` and ``version``;
-      ``summary`` the report described in the module docstring.
+      mocap marker), ``held [N, H]`` (the hold weights), ``mask [N, H]`` and ``version``
+      (``N``: the demos ``cfg.keep`` kept); ``summary`` the report described in the module
+      docstring.
     """
     import envs
     from retarget import pipeline
@@ -821,6 +883,15 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         q = snap_fingertips(m, q, object_pose, held, contacts, prims, cfg, rules.object_joint)
     t_snap = time.perf_counter() - t_snap
     t_retarget = time.perf_counter() - t0
+    if cfg.start == "env":
+        from retarget.kinematics import joint_ids
+        from retarget.robots import get_robot
+
+        qadr = [m.jnt_qposadr[j] for j in joint_ids(m, get_robot(cfg.retarget.robot).joints)]
+        start_q = np.asarray(env.sample_init(jax.random.PRNGKey(0))[0])[qadr]
+        dt = float(cfg.retarget.actions.control_dt)
+        first = _kept_start_frame(mask, float(demos.fps), dt, env.horizon, cfg.horizon_rule)
+        q = blend_start(q, start_q, first, cfg.start_blend * float(demos.fps))
     base = np.asarray(m.qpos0, np.float32)
     actions, qpos, qvel, qacc, ainfo = pipeline.estimate_actions(env.unwrapped.mjx_compatible_model(), q, demos.fps, mask=mask,
                                                                  base_qpos=base, config=cfg.retarget)
@@ -864,14 +935,22 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         out_mask[i, :n] = 1.0
         if n < H:  # pad by holding the last state (masked out)
             out_q[i, n:], out_v[i, n:], out_a[i, n:] = out_q[i, n - 1], 0.0, out_a[i, n - 1]
-    if cfg.track is not None and cfg.track.enabled:
-        from retarget import tracking
+    dt = float(times[1] - times[0])
+    from retarget import tracking
 
-        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask,
-                                                     targets[:, None, :].astype(np.float32), cfg.track,
-                                                     dt=float(times[1] - times[0]))
+    mocap = targets[:, None, :].astype(np.float32)
+    if cfg.track is not None and cfg.track.enabled:
+        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt=dt)
         clip_fraction = tinfo["clipped_action_fraction"]
         out_q = _simulated_extra_bodies(env, out_q, sim_q, obj_adr)
+    elif cfg.states == "replay":
+        off = tracking.TrackConfig(enabled=False, arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
+        _, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, off, dt=dt)
+    ref_q, ref_v = out_q, out_v
+    if cfg.states == "replay":
+        # state t + 1 is the one after action t (the replay's sim_q[t])
+        out_q = np.concatenate([ref_q[:, :1], sim_q[:, :-1]], 1).astype(np.float32)
+        out_v = np.concatenate([ref_v[:, :1], tinfo["qvel"][:, :-1]], 1).astype(np.float32)
     obs, rewards = demo_observations(env, out_q, out_v, targets)
     dataset = {
         "observations": obs, "actions": out_a, "rewards": rewards * out_mask, "qpos": out_q, "qvel": out_v,
@@ -887,8 +966,22 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         "contact_fingers_mean": float(contacts.sum(1).mean()),
         "retarget_seconds": t_retarget, "snap_seconds": t_snap, "total_seconds": time.perf_counter() - t0,
     }
-    summary.update(replay_report(env, dataset, obj_adr))
-    summary.update(contact_report(env, obj, dataset, rules.object_body, obj_adr))
+    # the gates compare the replay with the reference motion, whichever states the dataset holds
+    reference = dict(dataset, qpos=ref_q, qvel=ref_v)
+    replayed = replay_report(env, reference, obj_adr, per_demo=True)
+    outcome = {"lifted": replayed.pop("replay_lifted"), "success": replayed.pop("replay_succeeded")}
+    summary.update(replayed)
+    summary.update(contact_report(env, obj, reference, rules.object_body, obj_adr))
+    summary.update(keep_rule=cfg.keep, translated_demos=int(N))
+    if cfg.keep != "all":
+        keep = outcome[cfg.keep]
+        if not keep.any():
+            raise ValueError(f"keep={cfg.keep!r} kept none of the {N} demos (their open-loop replays: "
+                             f"{int(outcome['lifted'].sum())} lifted, {int(outcome['success'].sum())} "
+                             f"succeeded); translate more demos or use keep=all")
+        dataset = {k: v[keep] if v.ndim and v.shape[0] == N else v for k, v in dataset.items()}
+        summary["num_demos"] = int(keep.sum())
+        summary["control_steps"] = int(dataset["mask"].sum())
     return dataset, summary
 
 
@@ -956,12 +1049,13 @@ def _obs_reward(env):
     return jax.jit(jax.vmap(one))
 
 
-def replay_report(env, dataset: dict, obj_adr: int = 30) -> dict:
+def replay_report(env, dataset: dict, obj_adr: int = 30, per_demo: bool = False) -> dict:
     """Open-loop replay of the estimated actions from each demo's first state.
 
     Reports the finger-joint RMSE and arm position error against the demo states, the
     fraction of replays that lift the object by >= 2 cm, and the env's ``success`` and
-    ``score`` (its task metric; relocate has none) at each replay's last valid state.
+    ``score`` (its task metric; relocate has none) at each replay's last valid state;
+    ``per_demo`` adds ``replay_lifted`` and ``replay_succeeded`` (``[N]`` bool) of each demo.
     """
     from retarget import tracking
 
@@ -981,6 +1075,8 @@ def replay_report(env, dataset: dict, obj_adr: int = 30) -> dict:
            "replay_success": float(np.mean(np.asarray(metrics["success"])))}
     if "score" in metrics:
         out["replay_score"] = float(np.mean(np.asarray(metrics["score"])))
+    if per_demo:
+        out.update(replay_lifted=lifted, replay_succeeded=np.asarray(metrics["success"]) > 0.5)
     return out
 
 
@@ -1048,7 +1144,9 @@ def save_dataset(path: str | Path, dataset: dict) -> Path:
 
 def format_summary(summary: dict) -> str:
     rows = [
-        ("demos", f"{summary['num_demos']}"),
+        ("demos", f"{summary['num_demos']}" + (
+            f" of {summary['translated_demos']} (keep={summary['keep_rule']})"
+            if summary.get("keep_rule", "all") != "all" else "")),
         ("mean TSV residual (mm)", f"{summary['tsv_residual_mm']:.1f}"),
         ("frames with a joint at a limit", f"{100 * summary['limit_hit_fraction']:.1f} %"),
         ("clipped actions", f"{100 * summary['clipped_action_fraction']:.2f} %"),

@@ -78,7 +78,8 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
     Returns:
       ``(actions [N, H, nu], sim_qpos [N, H, nq], info)``: the applied actions (in [-1, 1]),
       the states after each of them, and ``info`` with the fraction of valid action entries at
-      the bounds.
+      the bounds (``clipped_action_fraction``) and the velocities after each action
+      (``qvel [N, H, nv]``).
     """
     nu = env.action_size
     N, H = actions.shape[:2]
@@ -93,14 +94,15 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
     kp, ki = (jnp.asarray(g) for g in _gains(cfg, nu))
     ref_next = np.concatenate([qpos[:, 1:, :nu], qpos[:, -1:, :nu]], 1)
     step_mask = np.concatenate([mask[:, 1:], np.zeros_like(mask[:, :1])], 1)
-    sim_q, applied = _tracked_replay(env)(
+    sim_q, sim_v, applied = _tracked_replay(env)(
         jnp.asarray(qpos[:, 0]), jnp.asarray(qvel[:, 0]), jnp.asarray(mocap_pos), jnp.asarray(actions),
         jnp.asarray(ref_next), jnp.asarray(step_mask), kp, ki, half, jnp.float32(dt),
         jnp.float32(cfg.integral_limit))
     applied = np.asarray(applied)
     valid = mask > 0
     at_bound = (np.abs(applied) >= 1.0 - 1e-6) & valid[..., None]
-    info = {"clipped_action_fraction": float(at_bound.sum() / max(valid.sum() * nu, 1))}
+    info = {"clipped_action_fraction": float(at_bound.sum() / max(valid.sum() * nu, 1)),
+            "qvel": np.asarray(sim_v)}
     return applied, np.asarray(sim_q), info
 
 
@@ -130,7 +132,7 @@ def _tracked_replay(env):
             integ = jnp.clip(integ + ki * err * dt, -ilim, ilim)
             act = jnp.clip(ff + (kp * err + integ) / half, -1.0, 1.0)
             state = env.step(state, act)
-            return (state, integ), (state.physics.qpos, act)
+            return (state, integ), (state.physics.qpos, state.physics.qvel, act)
 
         nu = kp.shape[0]
         _, out = jax.lax.scan(body, (state, jnp.zeros(nu)), (actions, ref_next, step_mask))

@@ -150,6 +150,66 @@ def test_horizon_rule_keeps_the_tail():
     assert (z[:, -1] - z[:, 0] > 0.05).all()  # the carry (end) is kept, the reach (start) cut
 
 
+def test_blend_start_fades_from_the_start_pose():
+    from experiments import translate as tr
+
+    rng = np.random.default_rng(0)
+    lo, hi = np.zeros(4), np.array([1.0, 1.0, 0.5, 2.0])
+    q = rng.uniform(lo, hi, (2, 30, 4)).astype(np.float32)
+    start = np.array([0.0, 1.0, 0.25, 0.0], np.float32)
+    out = tr.blend_start(q, start, first=np.array([0.0, 5.5]), frames=10.0)
+    np.testing.assert_allclose(out[0, 0], start)
+    np.testing.assert_allclose(out[1, :6], np.broadcast_to(start, (6, 4)))  # up to the kept start
+    np.testing.assert_allclose(out[0, 10:], q[0, 10:])  # the demo itself once the fade is over
+    np.testing.assert_allclose(out[1, 16:], q[1, 16:])
+    assert ((out >= lo - 1e-6) & (out <= hi + 1e-6)).all()  # a convex blend keeps the limits
+    # the kept part's first frame: a 5 s demo (126 frames at 25 fps) has 501 control steps at
+    # 100 Hz, of which a 400-step horizon keeps the last: from step 101 = frame 25.25
+    mask = np.ones((1, 126), np.float32)
+    np.testing.assert_allclose(tr._kept_start_frame(mask, 25.0, 0.01, 400, "tail"), [25.25])
+    np.testing.assert_allclose(tr._kept_start_frame(mask, 25.0, 0.01, 400, "head"), [0.0])
+
+
+def test_translation_config_choices():
+    from dexmv_jax import config as config_lib
+    from experiments import translate as tr
+
+    for bad, name in (("keep=some", "keep"), ("states=sim", "states"), ("start=table", "start")):
+        with pytest.raises(ValueError, match=f"unknown {name}=.*valid"):
+            config_lib.apply_overrides(tr.default_config(), [bad])
+    with pytest.raises(ValueError, match="start_blend"):
+        config_lib.apply_overrides(tr.default_config(), ["start_blend=0"])
+    from experiments import common  # the experiment CLIs pass the same three on
+
+    with pytest.raises(ValueError, match=r"unknown demos.keep='x'; valid: \['all', 'lifted', 'success'\]"):
+        config_lib.apply_overrides(common.DemoConfig(), ["keep=x"])
+
+
+def test_demos_from_the_reset_pose_in_replayed_states():
+    """``start=env states=replay keep=lifted``: the demos start at the env's reset pose, their
+    states are the ones their actions reproduce open loop, and only the lifting ones are kept."""
+    from experiments import translate as tr
+    from retarget import tracking
+
+    env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted"))
+    _, _, ref = _translate("mug")
+    start = np.asarray(env.sample_init(__import__("jax").random.PRNGKey(0))[0])[:30]
+    n = s["num_demos"]
+    assert s["translated_demos"] == NUM and n == round(s["replay_lift_fraction"] * NUM) >= 1
+    assert ds["actions"].shape[0] == ds["observations"].shape[0] == ds["target"].shape[0] == n
+    np.testing.assert_allclose(ds["qpos"][:, 0, :30], np.broadcast_to(start, (n, 30)), atol=1e-4)
+    q, v, a, mask = (ds[k] for k in ("qpos", "qvel", "actions", "mask"))
+    sim = tracking.replay(env, q, v, a, mask, ds["target"][:, None, :])
+    valid = mask[:, 1:] > 0
+    np.testing.assert_allclose(sim[:, :-1][valid], q[:, 1:][valid], atol=1e-5)
+    z = q[:, :, 32]
+    assert (np.where(mask > 0, z, -np.inf).max(1) - z[:, 0] >= 0.02).all()  # the kept ones lift
+    assert "(keep=lifted)" in tr.format_summary(s)
+    # the start only changes the reach: the replay tracks about as well as from the demo's pose
+    assert s["replay_finger_rmse_rad"] <= ref["replay_finger_rmse_rad"] + 0.02, (s, ref)
+    assert s["replay_arm_error_m"] <= GATES["arm_error"], s
+
+
 def test_held_weights_and_stabilized_grasp():
     from experiments import translate as tr
 
