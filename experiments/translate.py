@@ -944,8 +944,8 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         clip_fraction = tinfo["clipped_action_fraction"]
         out_q = _simulated_extra_bodies(env, out_q, sim_q, obj_adr)
     elif cfg.states == "replay":
-        off = tracking.TrackConfig(enabled=False, arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
-        _, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, off, dt=dt)
+        _, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, tracking.OPEN_LOOP,
+                                                 dt=dt)
     ref_q, ref_v = out_q, out_v
     if cfg.states == "replay":
         # state t + 1 is the one after action t (the replay's sim_q[t])

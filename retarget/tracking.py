@@ -53,6 +53,9 @@ class TrackConfig:
             raise ValueError(f"tracking gains and integral_limit must be >= 0, got {self}")
 
 
+OPEN_LOOP = TrackConfig(enabled=False, arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)  # zero gains: a plain replay
+
+
 def _gains(cfg: TrackConfig, nu: int) -> tuple[np.ndarray, np.ndarray]:
     kp = np.r_[np.full(N_ARM, cfg.arm_kp), np.full(nu - N_ARM, cfg.hand_kp)].astype(np.float32)
     ki = np.r_[np.full(N_ARM, cfg.arm_ki), np.full(nu - N_ARM, cfg.hand_ki)].astype(np.float32)
@@ -114,8 +117,7 @@ def replay(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: n
       ``[N, H, nq]``: the state after each action (the same program as :func:`track_actions`,
       with zero gains).
     """
-    off = TrackConfig(arm_kp=0.0, arm_ki=0.0, hand_kp=0.0, hand_ki=0.0)
-    return track_actions(env, qpos, qvel, actions, mask, mocap_pos, off)[1]
+    return track_actions(env, qpos, qvel, actions, mask, mocap_pos, OPEN_LOOP)[1]
 
 
 @functools.lru_cache(maxsize=8)
