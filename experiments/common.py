@@ -53,10 +53,7 @@ class DemoConfig:
     def __post_init__(self):
         from experiments import translate
 
-        for name, valid in (("start", translate.START_RULES), ("states", translate.STATE_SOURCES),
-                            ("keep", translate.KEEP_RULES)):
-            if getattr(self, name) not in valid:
-                raise ValueError(f"unknown demos.{name}={getattr(self, name)!r}; valid: {list(valid)}")
+        translate.check_demo_choices(self, "demos.")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -238,9 +238,7 @@ class TranslateConfig:
     keep: str = "all"
 
     def __post_init__(self):
-        for name, valid in (("start", START_RULES), ("states", STATE_SOURCES), ("keep", KEEP_RULES)):
-            if getattr(self, name) not in valid:
-                raise ValueError(f"unknown {name}={getattr(self, name)!r}; valid: {list(valid)}")
+        check_demo_choices(self)
         if self.start_blend <= 0:
             raise ValueError(f"start_blend must be > 0 seconds, got {self.start_blend}")
 
@@ -248,6 +246,14 @@ class TranslateConfig:
 START_RULES = ("demo", "env")
 STATE_SOURCES = ("reference", "replay")
 KEEP_RULES = ("all", "lifted", "success")
+
+
+def check_demo_choices(cfg, prefix: str = "") -> None:
+    """Raises ValueError naming the valid values if ``cfg.start``, ``cfg.states`` or ``cfg.keep``
+    is not one of them (``prefix``: the settings' place in the caller's config, e.g. ``"demos."``)."""
+    for name, valid in (("start", START_RULES), ("states", STATE_SOURCES), ("keep", KEEP_RULES)):
+        if getattr(cfg, name) not in valid:
+            raise ValueError(f"unknown {prefix}{name}={getattr(cfg, name)!r}; valid: {list(valid)}")
 
 
 def default_config(objective: str = "vector") -> TranslateConfig:
