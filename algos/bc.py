@@ -38,6 +38,12 @@ def demo_normalization(obs: jax.Array, actions: jax.Array) -> Normalization:
     return (*stats(obs), *stats(actions))
 
 
+def obs_normalization(obs: jax.Array, action_size: int) -> Normalization:
+    """Input statistics of ``obs [M, obs]`` with the identity on ``action_size`` outputs."""
+    shift, scale = demo_normalization(obs, jnp.zeros((1, action_size)))[:2]
+    return shift, scale, jnp.zeros((action_size,)), jnp.ones((action_size,))
+
+
 def fold(policy_params: dict, norm: Normalization | None) -> dict:
     """The plain policy of normalised ``policy_params`` (unchanged when ``norm`` is None)."""
     return policy_params if norm is None else networks.fold_normalization(policy_params, *norm)

@@ -59,6 +59,16 @@ class TRPOConfig:
     # Not in the reference (it does not check the KL in its line search): a step whose measured
     # KL exceeds kl_tolerance * max_kl is halved too. Set a large value to match the reference.
     kl_tolerance: float = 1.5
+    # Take the step in demo-normalised coordinates: the policy read as acting on inputs and
+    # outputs standardised by the demos' mean/std (mjrl's ``set_transformations``, which the
+    # reference sets in BC pre-training and keeps in the network during RL). The exact natural
+    # gradient does not change under this linear reparameterisation, but the damped 10-iteration
+    # CG does, and it converges first along the directions of large curvature: in raw units the
+    # relocate features palm-obj, palm-target and obj-target spread by 0.02-0.09 m over the mug
+    # demos against 0.06-0.5 for the joint angles, so the weights reading them move least.
+    # Needs demos (dapg, soil, gail); SOIL, which sees no demo actions, standardises the inputs
+    # only. The state keeps the plain (folded) policy, so checkpoints keep DexMV's format.
+    normalize: bool = False
 
 
 @dataclass(frozen=True)
@@ -220,6 +230,9 @@ def validate(cfg: TrainConfig) -> None:
                 f"trpo.gamma must be in (0, 1] and trpo.gae_lambda in [0, 1], got "
                 f"{cfg.trpo.gamma}, {cfg.trpo.gae_lambda}"
             )
+        if cfg.trpo.normalize and cfg.algo == "trpo":
+            raise ValueError("trpo.normalize=true standardises by the demos' statistics, and "
+                             "trpo uses no demos; use it with dapg, soil or gail")
     if isinstance(cfg, SOILTrainConfig):
         positive("soil.steps", cfg.soil.steps)
         positive("soil.batch_size", cfg.soil.batch_size)

@@ -7,6 +7,8 @@ behaviour cloning on the same demos.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 
 from algos import bc, common
@@ -24,10 +26,14 @@ def dapg_term(cfg: DAPGTrainConfig, demos: FlatDemos) -> common.Term:
         out = common.with_demo_samples(advantages, demo_obs, demo_actions, weight, hparams["dapg.adv_w"])
         return aux, out, {"dapg/demo_weight": weight}
 
+    # With trpo.normalize the pre-training fits in the same normalised coordinates as the
+    # steps after it (the reference's BC sets the transformations DAPG then keeps).
+    bc_cfg = dataclasses.replace(cfg.bc, normalize=cfg.bc.normalize or cfg.trpo.normalize)
+
     def prepare_policy(key, policy_params):
         if not cfg.dapg.bc_init:
             return policy_params
-        return bc.pretrain(key, policy_params, demo_obs, demo_actions, cfg.bc, cfg.policy.min_log_std)
+        return bc.pretrain(key, policy_params, demo_obs, demo_actions, bc_cfg, cfg.policy.min_log_std)
 
     return common.Term(
         init=lambda key: (),

@@ -100,6 +100,18 @@ def fold_normalization(
     return dict(params, mlp=mlp)
 
 
+def normalized_policy_apply(norm: tuple | None) -> Callable[[dict, jax.Array], tuple[jax.Array, jax.Array]]:
+    """:func:`policy_apply` of parameters read in normalised coordinates.
+
+    ``apply(params, obs) = policy_apply(fold_normalization(params, *norm), obs)``, so the
+    unfolded parameters of a plain policy give the same outputs; with ``norm`` None it is
+    :func:`policy_apply`. ``norm`` is ``(obs_shift, obs_scale, act_shift, act_scale)``.
+    """
+    if norm is None:
+        return policy_apply
+    return lambda params, obs: policy_apply(fold_normalization(params, *norm), obs)
+
+
 def unfold_normalization(
     params: dict, obs_shift: jax.Array, obs_scale: jax.Array, act_shift: jax.Array, act_scale: jax.Array
 ) -> dict:

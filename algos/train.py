@@ -217,6 +217,15 @@ def _make_term(cfg: TrainConfig, flat: FlatDemos | None, obs_size: int, act_size
     return common.trpo_term(obs_size, act_size)
 
 
+def _step_normalization(cfg: TrainConfig, flat: FlatDemos | None, act_size: int) -> bc.Normalization | None:
+    """The coordinates of the natural-gradient step (``trpo.normalize``): None for raw ones."""
+    if not cfg.trpo.normalize:
+        return None
+    if isinstance(cfg, SOILTrainConfig):  # SOIL sees the demos' states, not their actions
+        return bc.obs_normalization(jnp.asarray(flat.obs), act_size)
+    return bc.demo_normalization(jnp.asarray(flat.obs), jnp.asarray(flat.actions))
+
+
 def _resolve_hparams(defaults: Mapping[str, float], given: Mapping[str, Any] | None) -> dict[str, jax.Array]:
     given = dict(given or {})
     unknown = sorted(set(given) - set(defaults))
@@ -313,8 +322,13 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
     term = _make_term(cfg, flat, obs_size, act_size)
     vcfg, tcfg = cfg.value, cfg.trpo
     value_opt = common.adam(vcfg.learning_rate, vcfg.weight_decay)
+    norm = _step_normalization(cfg, flat, act_size)
+
+    # The state holds the plain policy; the step reads it in normalised coordinates (raw ones
+    # when ``norm`` is None), where the same network is ``apply`` of the unfolded parameters.
+    apply = networks.normalized_policy_apply(norm)
     ng = trpo.natural_gradient(
-        networks.policy_apply,
+        apply,
         cg_iters=tcfg.cg_iters,
         cg_tol=tcfg.cg_tol,
         backtracks=tcfg.backtracks,
@@ -359,11 +373,12 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
         # Sums over all samples divided by the policy-sample count: the reference's
         # (N_all / N_policy) * mean over all samples.
         weights = jnp.concatenate([out.advantages, out.extra_advantages]) / n_samples
-        batch = trpo.make_policy_batch(networks.policy_apply, state.policy, obs, actions, weights, n_samples)
-        policy, ng_state, info = ng.update(
-            state.policy, state.ng, batch, max_kl=hp["trpo.max_kl"], damping=hp["trpo.damping"]
+        params = bc.unfold(state.policy, norm)
+        batch = trpo.make_policy_batch(apply, params, obs, actions, weights, n_samples)
+        params, ng_state, info = ng.update(
+            params, state.ng, batch, max_kl=hp["trpo.max_kl"], damping=hp["trpo.damping"]
         )
-        policy = networks.clamp_log_std(policy, cfg.policy.min_log_std)
+        policy = networks.clamp_log_std(bc.fold(params, norm), cfg.policy.min_log_std)
 
         flat_feats = feats.reshape(n_samples, -1)
         flat_returns = returns.reshape(n_samples)

@@ -129,6 +129,45 @@ def test_trpo_step_is_zero_without_signal():
     assert float(info.step_fraction) == 0.0
 
 
+def _normalised_step(cg_iters):
+    """One TRPO step of a linear policy on inputs of scales 1, 0.1 and 10, in raw and in
+    normalised coordinates -> the new policy's means on the samples, by coordinates."""
+    scales = jnp.asarray([1.0, 0.1, 10.0])
+    params = networks.policy_init(jax.random.key(2), 3, 2, (), 0.0, 1.0)
+    batch = _random_batch(params)
+    obs = batch.obs * scales
+    params = networks.fold_normalization(params, jnp.zeros(3), scales, jnp.zeros(2), jnp.ones(2))
+    batch = trpo.make_policy_batch(networks.policy_apply, params, obs, batch.actions, batch.weights, 256)
+    steps = {}
+    for name, norm in (("raw", None), ("normalised", bc.demo_normalization(obs, batch.actions))):
+        apply = networks.normalized_policy_apply(norm)
+        start = bc.unfold(params, norm)
+        np.testing.assert_allclose(apply(start, obs)[0], networks.policy_apply(params, obs)[0], atol=1e-9)
+        ng = trpo.natural_gradient(apply, cg_iters=cg_iters, cg_tol=1e-30)
+        new, _, info = ng.update(start, ng.init(start), batch, 1e-4, 1e-10)
+        assert float(info.step_fraction) == 1.0
+        steps[name] = networks.policy_apply(bc.fold(new, norm), obs)[0]
+    return steps
+
+
+def test_step_in_normalised_coordinates_is_the_natural_gradient_step():
+    """The exact natural gradient does not depend on the coordinates; truncated CG does."""
+    with jax.enable_x64(True):
+        exact = _normalised_step(cg_iters=50)  # 10 parameters: CG is exact
+        np.testing.assert_allclose(exact["normalised"], exact["raw"], rtol=1e-6, atol=1e-9)
+        truncated = _normalised_step(cg_iters=2)
+        raw_err = float(jnp.max(jnp.abs(truncated["raw"] - exact["raw"])))
+        norm_err = float(jnp.max(jnp.abs(truncated["normalised"] - exact["raw"])))
+        assert norm_err < 0.5 * raw_err, (norm_err, raw_err)
+
+
+def test_normalised_steps_need_demos():
+    cfg = apply_overrides(algos.default_config("trpo"), ["trpo.normalize=true"])
+    with pytest.raises(ValueError, match="trpo uses no demos; use it with dapg, soil or gail"):
+        validate(cfg)
+    validate(apply_overrides(algos.default_config("dapg"), ["trpo.normalize=true"]))
+
+
 def test_dapg_term_raises_demo_log_likelihood():
     key = jax.random.key(0)
     params = networks.policy_init(key, 3, 2, (8,), 0.0, 0.01)
