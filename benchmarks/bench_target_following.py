@@ -1,0 +1,94 @@
+"""Does a trained relocate policy carry the object to the target it is given?
+
+    python -m benchmarks.bench_target_following results/relocate-mug-dapg-envreplay/policy.npz
+    python -m benchmarks.bench_target_following RUN_DIR_A RUN_DIR_B --episodes 100
+    python -m benchmarks.bench_target_following ../shared/reference/dexmv_pretrained/relocate-mug.npz \\
+        --env relocate-mug                                    # DexMV's released policy
+
+Runs each policy's mean action on the same episodes (one vmapped batch per policy, seed fixed)
+and prints, per policy: success at the last step; the fraction of episodes whose object ends
+lifted by more than ``--lift`` m; success among those; and, over the lifted episodes, the
+least-squares slope and the correlation of the final object position on the target position,
+per axis. A policy that follows the target has slopes near 1; one that carries every object to
+the same place has slopes near 0, so its successes are the targets that happen to lie there.
+Policies are read as ``experiments.evaluate`` reads them (run directory, policy.npz or
+checkpoint.npz; the env from the file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a script: make the project importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dexmv_jax import pretrained  # noqa: E402
+from experiments import evaluate as evaluate_lib  # noqa: E402
+
+
+def final_positions(env, params: dict, episodes: int, seed: int):
+    """``(object [B, 3], target [B, 3], lift [B], success [B])`` at the last step."""
+
+    @jax.jit
+    def run(key):
+        state = jax.vmap(env.reset)(jax.random.split(key, episodes))
+
+        def body(state, _):
+            return jax.vmap(env.step)(state, pretrained.mean_action(params, state.obs)), None
+
+        state, _ = jax.lax.scan(body, state, None, length=env.horizon)
+        # The relocate observation ends with obj - target; the target is the scene's mocap body.
+        target = state.physics.mocap_pos[:, 0, :]
+        return state.obs[:, -3:] + target, target, state.metrics["lift"], state.metrics["success"]
+
+    return tuple(np.asarray(x) for x in run(jax.random.PRNGKey(seed)))
+
+
+def following(obj: np.ndarray, target: np.ndarray, lift: np.ndarray, success: np.ndarray,
+              min_lift: float) -> dict:
+    """The table's figures from :func:`final_positions`' arrays."""
+    lifted = lift > min_lift
+    out = {"success": float(success.mean()), "lifted": float(lifted.mean()),
+           "success | lifted": float(success[lifted].mean()) if lifted.any() else float("nan")}
+    for k, axis in enumerate("xyz"):
+        if lifted.sum() >= 3:
+            t, o = target[lifted, k], obj[lifted, k]
+            out[f"slope {axis}"] = float(np.polyfit(t, o, 1)[0])
+            out[f"corr {axis}"] = float(np.corrcoef(t, o)[0, 1])
+        else:
+            out[f"slope {axis}"] = out[f"corr {axis}"] = float("nan")
+    return out
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_target_following", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("policies", nargs="+", help="run directories, policy.npz or checkpoint.npz files")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lift", type=float, default=0.05, help="final lift (m) counted as lifted")
+    p.add_argument("--env", help="env name, for policy files that name none (DexMV's released ones)")
+    args = p.parse_args(argv)
+    rows = {}
+    for path in args.policies:
+        params, name, env = evaluate_lib.resolve_policy(path, None, args.env)
+        if not name.startswith("relocate"):
+            raise ValueError(f"{path} is a {name} policy; this benchmark needs a relocate one")
+        rows[path] = following(*final_positions(env, params, args.episodes, args.seed), args.lift)
+    cols = list(next(iter(rows.values())))
+    print("| policy | " + " | ".join(cols) + " |")
+    print("|---|" + "---|" * len(cols))
+    for path, row in rows.items():
+        print(f"| {path} | " + " | ".join(f"{row[c]:.2f}" for c in cols) + " |")
+    print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}; slopes and "
+          f"correlations over the episodes whose object ends lifted > {args.lift} m)")
+    return rows
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
