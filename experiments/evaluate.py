@@ -68,15 +68,18 @@ def _from_checkpoint(ckpt: Path, directory: Path, env_name: str | None):
 
     config_text = (directory / "config.json").read_text() if (directory / "config.json").exists() else ""
     with np.load(ckpt, allow_pickle=False) as f:
+        # Train states are saved by their key paths: ".policy[...]" (the state's field), or
+        # "['policy'][...]" for a checkpoint of a plain dict.
+        prefix = next((p for p in (".policy", "['policy']") if f"{p}['log_std']" in f.files), None)
+        if prefix is None:
+            raise ValueError(f"{ckpt}: no policy parameters found (no '.policy[...]' arrays)")
         mlp = []
         i = 0
-        while f"['policy']['mlp'][{i}]['w']" in f.files:
-            w, b = f[f"['policy']['mlp'][{i}]['w']"], f[f"['policy']['mlp'][{i}]['b']"]
+        while f"{prefix}['mlp'][{i}]['w']" in f.files:
+            w, b = f[f"{prefix}['mlp'][{i}]['w']"], f[f"{prefix}['mlp'][{i}]['b']"]
             mlp.append({"w": w[0] if w.ndim == 3 else w, "b": b[0] if b.ndim == 2 else b})
             i += 1
-        if not mlp:
-            raise ValueError(f"{ckpt}: no policy parameters found")
-        log_std = f["['policy']['log_std']"]
+        log_std = f[f"{prefix}['log_std']"]
         log_std = log_std[0] if log_std.ndim == 2 else log_std
     params = pretrained.from_mlp({"mlp": mlp, "log_std": log_std})
     name, env = _env_from_config(config_text, env_name)

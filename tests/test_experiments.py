@@ -87,7 +87,11 @@ def test_smoke_run_per_algorithm(algo, demo_file, tmp_path, capsys):
     # The saved policy re-evaluates; the last line is what scripts read.
     capsys.readouterr()
     evaluate.main([str(run), "--episodes", "2"])
-    assert capsys.readouterr().out.strip().splitlines()[-1].startswith("success=")
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("success=")
+    # The checkpoint holds the same (first-seed) policy as policy.npz.
+    evaluate.main([str(run / "checkpoint.npz"), "--episodes", "2"])
+    assert capsys.readouterr().out.strip().splitlines()[-1] == last
 
 
 @pytest.mark.slow
