@@ -79,6 +79,8 @@ def _from_checkpoint(ckpt: Path, directory: Path, env_name: str | None):
             w, b = f[f"{prefix}['mlp'][{i}]['w']"], f[f"{prefix}['mlp'][{i}]['b']"]
             mlp.append({"w": w[0] if w.ndim == 3 else w, "b": b[0] if b.ndim == 2 else b})
             i += 1
+        if not mlp:
+            raise ValueError(f"{ckpt}: no policy layers found (no '{prefix}['mlp'][0]['w']')")
         log_std = f[f"{prefix}['log_std']"]
         log_std = log_std[0] if log_std.ndim == 2 else log_std
     params = pretrained.from_mlp({"mlp": mlp, "log_std": log_std})
