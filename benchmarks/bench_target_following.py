@@ -28,25 +28,17 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dexmv_jax import pretrained  # noqa: E402
+from dexmv_jax.evaluation import make_evaluate  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
 
 
 def final_positions(env, params: dict, episodes: int, seed: int):
     """``(object [B, 3], target [B, 3], lift [B], success [B])`` at the last step."""
-
-    @jax.jit
-    def run(key):
-        state = jax.vmap(env.reset)(jax.random.split(key, episodes))
-
-        def body(state, _):
-            return jax.vmap(env.step)(state, pretrained.mean_action(params, state.obs)), None
-
-        state, _ = jax.lax.scan(body, state, None, length=env.horizon)
-        # The relocate observation ends with obj - target; the target is the scene's mocap body.
-        target = state.physics.mocap_pos[:, 0, :]
-        return state.obs[:, -3:] + target, target, state.metrics["lift"], state.metrics["success"]
-
-    return tuple(np.asarray(x) for x in run(jax.random.PRNGKey(seed)))
+    evaluate = make_evaluate(env, lambda obs: pretrained.mean_action(params, obs), episodes, with_state=True)
+    metrics, state = evaluate(jax.random.PRNGKey(seed))
+    # The relocate observation ends with obj - target; the target is the scene's mocap body.
+    target = state.physics.mocap_pos[:, 0, :]
+    return tuple(np.asarray(x) for x in (state.obs[:, -3:] + target, target, metrics["lift"], metrics["success"]))
 
 
 def following(obj: np.ndarray, target: np.ndarray, lift: np.ndarray, success: np.ndarray,

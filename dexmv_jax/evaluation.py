@@ -10,7 +10,8 @@ import numpy as np
 
 
 def make_evaluate(env, policy: Callable[[jax.Array], jax.Array], episodes: int,
-                  steps: int | None = None, report_at: Sequence[int] = ()) -> Callable:
+                  steps: int | None = None, report_at: Sequence[int] = (),
+                  with_state: bool = False) -> Callable:
     """Builds a jitted ``evaluate(key) -> metrics`` over ``episodes`` parallel episodes.
 
     Args:
@@ -19,10 +20,13 @@ def make_evaluate(env, policy: Callable[[jax.Array], jax.Array], episodes: int,
       episodes: number of episodes, run as one vmapped batch.
       steps: episode length (defaults to ``env.horizon``).
       report_at: extra steps (1-based) at which ``success`` is also reported.
+      with_state: also return the batched env state after the last step (for figures the
+        metrics do not carry, such as where the object ended up).
 
     Returns:
       ``evaluate(key)`` giving ``{"success": [B], "return": [B], "success@<t>": [B], ...}``
-      for the last step plus every metric of the last step.
+      for the last step plus every metric of the last step; ``(metrics, state)`` with
+      ``with_state``.
     """
     steps = int(steps or env.horizon)
     report_at = tuple(int(t) for t in report_at if 0 < t <= steps)
@@ -40,7 +44,7 @@ def make_evaluate(env, policy: Callable[[jax.Array], jax.Array], episodes: int,
         out["return"] = rewards.sum(0)
         for t in report_at:
             out[f"success@{t}"] = success[t - 1]
-        return out
+        return (out, state) if with_state else out
 
     return evaluate
 
