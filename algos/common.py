@@ -54,6 +54,12 @@ def whiten(x: jax.Array, eps: float = 1e-6) -> jax.Array:
     return (x - jnp.mean(x)) / (jnp.std(x) + eps)
 
 
+def explained_variance(predicted: jax.Array, target: jax.Array) -> jax.Array:
+    """1 - Var(target - predicted) / Var(target) over all entries: 1 for a perfect fit, 0 for
+    one no better than the mean, negative for worse."""
+    return 1.0 - jnp.var(target - predicted) / (jnp.var(target) + 1e-8)
+
+
 def adam(learning_rate: float, weight_decay: float = 0.0) -> optax.GradientTransformation:
     """torch.optim.Adam: ``weight_decay`` is L2 added to the gradient before the moments."""
     if weight_decay:

@@ -42,6 +42,12 @@ class ValueConfig:
     batch_size: int = 64
     obs_clip: float = 10.0
     time_scale: float = 1000.0
+    # Standardise the observations by the demos' mean/std before the clip (not in the
+    # reference). Read as they are, the relocate target vectors (spread 0.02-0.09 m over the mug
+    # demos) enter the baseline at 0.002-0.009, so it is slow to learn the returns' dependence
+    # on the target, and the advantages of carrying towards it stay noisy. Needs demos (dapg,
+    # soil, gail). ``value/explained_variance`` in the training metrics shows the fit.
+    normalize: bool = False
 
 
 @dataclass(frozen=True)
@@ -230,9 +236,10 @@ def validate(cfg: TrainConfig) -> None:
                 f"trpo.gamma must be in (0, 1] and trpo.gae_lambda in [0, 1], got "
                 f"{cfg.trpo.gamma}, {cfg.trpo.gae_lambda}"
             )
-        if cfg.trpo.normalize and cfg.algo == "trpo":
-            raise ValueError("trpo.normalize=true standardises by the demos' statistics, and "
-                             "trpo uses no demos; use it with dapg, soil or gail")
+        for name, on in (("trpo.normalize", cfg.trpo.normalize), ("value.normalize", cfg.value.normalize)):
+            if on and cfg.algo == "trpo":
+                raise ValueError(f"{name}=true standardises by the demos' statistics, and "
+                                 "trpo uses no demos; use it with dapg, soil or gail")
     if isinstance(cfg, SOILTrainConfig):
         positive("soil.steps", cfg.soil.steps)
         positive("soil.batch_size", cfg.soil.batch_size)

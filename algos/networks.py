@@ -150,13 +150,18 @@ def clamp_log_std(params: dict, min_log_std: float) -> dict:
 # ----------------------------------------------------------------------------- value
 
 
-def value_features(obs: jax.Array, t: jax.Array, obs_clip: float, time_scale: float) -> jax.Array:
+def value_features(obs: jax.Array, t: jax.Array, obs_clip: float, time_scale: float,
+                   norm: tuple[jax.Array, jax.Array] | None = None) -> jax.Array:
     """mjrl's baseline features: ``[..., obs + 4]`` = clip(obs)/clip and (t/scale)^1..4.
 
     Args:
       obs: ``[..., obs]`` observations.
       t: ``[...]`` step index within the episode (broadcast against ``obs[..., 0]``).
+      norm: ``(shift [obs], scale [obs])``: standardise ``obs`` by them before the clip
+        (``value.normalize``); None reads them as they are, as mjrl does.
     """
+    if norm is not None:
+        obs = (obs - norm[0]) / norm[1]
     o = jnp.clip(obs, -obs_clip, obs_clip) / obs_clip
     tt = jnp.broadcast_to(jnp.asarray(t, o.dtype) / time_scale, o.shape[:-1])[..., None]
     return jnp.concatenate([o, tt, tt**2, tt**3, tt**4], axis=-1)

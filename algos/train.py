@@ -339,8 +339,10 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
     n_samples = cfg.num_traj * horizon
     t_index = jnp.arange(horizon)
 
+    vnorm = bc.obs_normalization(jnp.asarray(flat.obs), act_size)[:2] if vcfg.normalize else None
+
     def features(obs, t):
-        return networks.value_features(obs, t, vcfg.obs_clip, vcfg.time_scale)
+        return networks.value_features(obs, t, vcfg.obs_clip, vcfg.time_scale, vnorm)
 
     def init(key, hparams):
         k_pol, k_val, k_aux, k_prep, key = jax.random.split(key, 5)
@@ -406,6 +408,8 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
             "trpo/grad_norm": info.grad_norm,
             "policy/log_std_mean": jnp.mean(policy["log_std"]),
             "value/loss": v_loss,
+            # of the baseline used for this iteration's advantages (fit on the last one's samples)
+            "value/explained_variance": common.explained_variance(values, returns),
             **term_metrics,
         }
         emit(metrics)

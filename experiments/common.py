@@ -256,17 +256,25 @@ class MetricsLogger:
     def _write_csv(self, row: dict) -> None:
         kind = "eval" if any(k.startswith("eval/") for k in row) else "train"
         path = self.directory / f"metrics_{kind}.csv"
-        new = not path.exists()
-        fields = list(row)
-        if not new:
-            with open(path) as f:
-                header = f.readline().strip().split(",")
-            fields = header + [k for k in row if k not in header]
-        with open(path, "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            if new:
+        if not path.exists():
+            with open(path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(row))
                 w.writeheader()
-            w.writerow(row)
+                w.writerow(row)
+            return
+        with open(path, newline="") as f:
+            header = f.readline().strip().split(",")
+        added = [k for k in row if k not in header]
+        if added:  # a resumed run logs a metric its earlier rows lack: widen the header, blanks before
+            with open(path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            header += added
+            with open(path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=header, restval="")
+                w.writeheader()
+                w.writerows(rows)
+        with open(path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=header, restval="").writerow(row)
 
     def _print_train(self, it: int, row: dict) -> None:
         # ``it`` is the 0-based index of the iteration just finished.

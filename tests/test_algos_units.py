@@ -161,11 +161,45 @@ def test_step_in_normalised_coordinates_is_the_natural_gradient_step():
         assert norm_err < 0.5 * raw_err, (norm_err, raw_err)
 
 
-def test_normalised_steps_need_demos():
-    cfg = apply_overrides(algos.default_config("trpo"), ["trpo.normalize=true"])
-    with pytest.raises(ValueError, match="trpo uses no demos; use it with dapg, soil or gail"):
+@pytest.mark.parametrize("key", ["trpo.normalize", "value.normalize"])
+def test_normalised_steps_need_demos(key):
+    cfg = apply_overrides(algos.default_config("trpo"), [f"{key}=true"])
+    with pytest.raises(ValueError, match=f"{key}=true .* trpo uses no demos; use it with dapg, soil or gail"):
         validate(cfg)
-    validate(apply_overrides(algos.default_config("dapg"), ["trpo.normalize=true"]))
+    validate(apply_overrides(algos.default_config("dapg"), [f"{key}=true"]))
+
+
+def test_standardised_value_inputs_fit_a_return_carried_by_a_small_input():
+    """The return depends on a 0.01-scale input (as relocate's on its target vectors): with
+    ``value.normalize`` the baseline's 2 epochs of the trainer's fit explain most of it, read
+    raw (mjrl's clip/10) they explain little of it."""
+    rng = np.random.default_rng(0)
+    n = 4096
+    obs = np.concatenate([rng.normal(0, 0.5, (n, 4)), rng.normal(0, 0.01, (n, 2))], 1).astype(np.float32)
+    returns = jnp.asarray((obs[:, 4] - obs[:, 5]) / 0.01, jnp.float32)  # std ~1.4
+    vcfg = algos.default_config("dapg").value
+    norm = bc.obs_normalization(jnp.asarray(obs), 1)[:2]
+
+    def explained(norm):
+        feats = networks.value_features(jnp.asarray(obs), jnp.zeros(n), vcfg.obs_clip, vcfg.time_scale, norm)
+        opt = common.adam(vcfg.learning_rate, vcfg.weight_decay)
+        params = networks.value_init(jax.random.key(0), obs.shape[1], vcfg.hidden)
+        idx = common.epoch_indices(jax.random.key(1), n, vcfg.batch_size, vcfg.epochs)
+        params, _, _ = common.fit(lambda p, b: jnp.mean((networks.value_apply(p, b[0]) - b[1]) ** 2), opt,
+                                  params, opt.init(params), lambda i: (feats[idx[i]], returns[idx[i]]),
+                                  idx.shape[0])
+        return float(common.explained_variance(networks.value_apply(params, feats), returns))
+
+    raw, standardised = explained(None), explained(norm)
+    assert standardised > 0.9 and raw < 0.5, (raw, standardised)  # measured: 0.997 and 0.0003
+
+
+def test_explained_variance():
+    y = jnp.array([1.0, 2.0, 3.0, 4.0])
+    assert float(common.explained_variance(y, y)) == pytest.approx(1.0)
+    assert float(common.explained_variance(jnp.full(4, 2.5), y)) == pytest.approx(0.0, abs=1e-6)
+    # residuals [1, -1, 1, -1]: variance 1 against 1.25
+    assert float(common.explained_variance(y + jnp.array([1.0, -1.0, 1.0, -1.0]), y)) == pytest.approx(0.2)
 
 
 def test_dapg_term_raises_demo_log_likelihood():

@@ -28,6 +28,18 @@ def test_config_resolves_for_every_object_and_algorithm(obj, algo):
         assert (paper.train.soil.lambda0, paper.train.soil.lambda1) == (0.01, 0.99)
 
 
+def test_metrics_csv_widens_its_header_for_a_metric_added_on_resume(tmp_path):
+    """A run resumed by a newer version logs a metric its earlier rows lack: every row still
+    reads back under its own columns, the earlier ones blank (nan) in the new column."""
+    common.MetricsLogger(tmp_path, 3, 10)({"iteration": np.array(0), "train/return": np.array(1.0)})
+    common.MetricsLogger(tmp_path, 3, 10, start_iter=1)(
+        {"iteration": np.array(1), "train/return": np.array(2.0), "value/explained_variance": np.array(0.5)})
+    rows = common.read_csv(tmp_path / "metrics_train.csv")
+    np.testing.assert_array_equal(rows["iteration"], [0, 1])
+    np.testing.assert_array_equal(rows["train/return"], [1.0, 2.0])
+    np.testing.assert_array_equal(rows["value/explained_variance"], [np.nan, 0.5])
+
+
 def test_pour_presets_drop_noslip_except_paper():
     for preset, want in (("cpu", 0), ("smoke", 0), ("paper", None)):
         assert common.make_config("pour", None, "dapg", preset).env.physics.noslip_iterations == want
