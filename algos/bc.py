@@ -30,19 +30,19 @@ MIN_NORM_STD = 1e-2
 Normalization = tuple  # (obs_shift [obs], obs_scale [obs], act_shift [act], act_scale [act])
 
 
-def _stats(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+def mean_std(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Mean and std (floored at :data:`MIN_NORM_STD`) over the rows of ``x [M, n]``."""
     return jnp.mean(x, axis=0), jnp.maximum(jnp.std(x, axis=0), MIN_NORM_STD)
 
 
 def demo_normalization(obs: jax.Array, actions: jax.Array) -> Normalization:
     """Mean and std (floored at :data:`MIN_NORM_STD`) of ``obs [M, obs]`` and ``actions [M, act]``."""
-    return (*_stats(obs), *_stats(actions))
+    return (*mean_std(obs), *mean_std(actions))
 
 
 def obs_normalization(obs: jax.Array, action_size: int) -> Normalization:
     """Input statistics of ``obs [M, obs]`` with the identity on ``action_size`` outputs."""
-    shift, scale = _stats(obs)
+    shift, scale = mean_std(obs)
     return shift, scale, jnp.zeros((action_size,)), jnp.ones((action_size,))
 
 

@@ -339,7 +339,7 @@ def _on_policy_fns(cfg, env, flat, new_policy, emit, obs_size, act_size, horizon
     n_samples = cfg.num_traj * horizon
     t_index = jnp.arange(horizon)
 
-    vnorm = bc.obs_normalization(jnp.asarray(flat.obs), act_size)[:2] if vcfg.normalize else None
+    vnorm = bc.mean_std(jnp.asarray(flat.obs)) if vcfg.normalize else None
 
     def features(obs, t):
         return networks.value_features(obs, t, vcfg.obs_clip, vcfg.time_scale, vnorm)

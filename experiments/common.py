@@ -217,9 +217,7 @@ class MetricsLogger:
         self.start_iter = start_iter
         self.t0 = time.perf_counter()
         self.last_iter = start_iter
-        self._csv = None
         self._writer = None
-        self._fields: list[str] | None = None
 
     def _tb(self):
         if self._writer is None:
@@ -256,25 +254,25 @@ class MetricsLogger:
     def _write_csv(self, row: dict) -> None:
         kind = "eval" if any(k.startswith("eval/") for k in row) else "train"
         path = self.directory / f"metrics_{kind}.csv"
-        if not path.exists():
-            with open(path, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(row))
-                w.writeheader()
-                w.writerow(row)
-            return
-        with open(path, newline="") as f:
-            header = f.readline().strip().split(",")
+        header = []
+        if path.exists():
+            with open(path, newline="") as f:
+                header = next(csv.reader(f), [])
         added = [k for k in row if k not in header]
-        if added:  # a resumed run logs a metric its earlier rows lack: widen the header, blanks before
+        if not added:
+            with open(path, "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=header, restval="").writerow(row)
+            return
+        # A new file, or a resumed run logging a metric its earlier rows lack: (re)write the
+        # file under the widened header, the earlier rows blank in the new columns.
+        rows = []
+        if header:
             with open(path, newline="") as f:
                 rows = list(csv.DictReader(f))
-            header += added
-            with open(path, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=header, restval="")
-                w.writeheader()
-                w.writerows(rows)
-        with open(path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=header, restval="").writerow(row)
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=header + added, restval="")
+            w.writeheader()
+            w.writerows(rows + [row])
 
     def _print_train(self, it: int, row: dict) -> None:
         # ``it`` is the 0-based index of the iteration just finished.
