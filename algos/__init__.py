@@ -9,12 +9,13 @@
 """
 
 from algos.config import ALGOS, default_config, validate
-from algos.train import TrainFns, TrainState, make_train, make_train_fns, print_progress, train_resumable
+from algos.train import TrainFns, TrainState, check_resumable, make_train, make_train_fns, print_progress, train_resumable
 
 __all__ = [
     "ALGOS",
     "TrainFns",
     "TrainState",
+    "check_resumable",
     "default_config",
     "make_train",
     "make_train_fns",

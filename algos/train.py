@@ -476,13 +476,34 @@ def _jitted(fns: TrainFns, batched: bool) -> tuple[Callable, Callable]:
     return per_fns[batched]
 
 
-def _without_num_iters(config_json: str) -> str:
-    """A config's JSON without its ``num_iters`` (for comparing a resumed run's config)."""
-    if not config_json:
-        return config_json
-    d = json.loads(config_json)
-    d.pop("num_iters", None)
-    return json.dumps(d, sort_keys=True)
+def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested config dict -> ``{"a.b": value}`` (the override syntax's keys)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def check_resumable(cfg: TrainConfig, path: str | os.PathLike, key_prefix: str = "") -> None:
+    """Raises if the checkpoint at ``path`` (if any) was written with another config.
+
+    The configs may differ in ``num_iters`` alone. The error names each differing key
+    (``key_prefix`` + its override name, e.g. ``train.`` in an experiment) with the
+    checkpoint's value and the new one: a changed default or preset shows up there.
+    """
+    if not os.path.exists(path):
+        return
+    saved = checkpoint.read_metadata(path)["config"]
+    old, new = (_flat(json.loads(c)) if c else {} for c in (saved, checkpoint.config_json(cfg)))
+    diff = [f"{key_prefix}{k}: {old.get(k, '<absent>')!r} in the checkpoint, {new.get(k, '<absent>')!r} now"
+            for k in sorted(set(old) | set(new)) if k != "num_iters" and old.get(k) != new.get(k)]
+    if diff:
+        raise ValueError(
+            f"checkpoint {os.fspath(path)!r} was written with another config ({'; '.join(diff)}); "
+            "remove it, or pass the same config (num_iters may differ) to continue")
 
 
 def train_resumable(
@@ -519,12 +540,7 @@ def train_resumable(
     init, run = _jitted(fns, batched)
     state = init(key, hparams)
     if os.path.exists(path):
-        meta = checkpoint.read_metadata(path)
-        if _without_num_iters(meta["config"]) != _without_num_iters(checkpoint.config_json(cfg)):
-            raise ValueError(
-                f"checkpoint {os.fspath(path)!r} was written with another config; remove it or "
-                "pass the same config (num_iters may differ) to continue"
-            )
+        check_resumable(cfg, path)
         state = checkpoint.load(path, state)
     done = int(np.max(np.asarray(state.iteration)))
     history = []
@@ -542,6 +558,7 @@ def train_resumable(
 __all__ = [
     "TrainState",
     "TrainFns",
+    "check_resumable",
     "make_train",
     "make_train_fns",
     "print_progress",

@@ -92,7 +92,7 @@ def preset_overrides(preset: str, algo: str, task: str = "relocate") -> list[str
     * ``cpu``: for a 2-core CPU: 50 trajectories per iteration, 300 iterations, evaluation
       every 10 (6M env steps; sized for 20 minutes from bench_train's ~5,600 env steps/s, a
       DAPG seed measured 36 minutes at 2,600 env steps/s, RESULTS.md); DAPG starts from BC
-      pre-training on the demos.
+      pre-training on the demos and steps in demo-normalised coordinates (``trpo.normalize``).
     * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
 
     ``cpu`` and ``smoke`` run pour without noslip iterations: with 12 particles in the mug,
@@ -118,8 +118,10 @@ def preset_overrides(preset: str, algo: str, task: str = "relocate") -> list[str
     }[preset]
     if algo == "dapg" and preset == "cpu":
         # 1/27 of the paper's samples: start from the BC policy (DAPG's own default, Rajeswaran
-        # et al. 2018; DexMV's example config turns it off for its 2000 x 200-trajectory runs)
-        common += ["train.dapg.bc_init=true"]
+        # et al. 2018; DexMV's example config turns it off for its 2000 x 200-trajectory runs),
+        # and take the natural-gradient steps in the demos' normalised coordinates, as mjrl's
+        # BC-initialised policies do (relocate-mug, 3 seeds: 0.41 against 0.19 success, RESULTS.md)
+        common += ["train.dapg.bc_init=true", "train.trpo.normalize=true"]
     if algo == "soil" and preset == "smoke":
         common += ["train.soil.steps=20", "train.soil.buffer_size=10000"]
     if algo == "soil" and preset == "cpu":

@@ -58,11 +58,13 @@ def run(cfg: common.ExperimentConfig) -> dict:
     from algos import checkpoint
 
     directory = common.run_dir(cfg)
+    ckpt = directory / "checkpoint.npz"
+    # refuse a mismatched resume before the directory's config.json is overwritten
+    algos.check_resumable(cfg.train, ckpt, key_prefix="train.")
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "config.json").write_text(config_lib.to_json(cfg))
     env = build_env(cfg)
     demos = obtain_demos(cfg, env, directory)
-    ckpt = directory / "checkpoint.npz"
     start = 0
     if ckpt.exists():
         start = int(np.max(checkpoint.read_metadata(ckpt)["iteration"]))

@@ -202,8 +202,9 @@ def test_chunked_checkpointed_run_equals_uninterrupted(env, demos, tmp_path):
     np.testing.assert_array_equal(chunked, np.asarray(full_m["train"]["train/return"]))
     assert int(state_b.aux.buffer.size[0]) == 300  # 4 iterations x 4 x 50 transitions wrapped
     other = apply_overrides(cfg, ["soil.steps=21"])
-    with pytest.raises(ValueError, match="another config"):
+    with pytest.raises(ValueError, match=r"another config \(soil.steps: 20 in the checkpoint, 21 now\)"):
         algos.train_resumable(other, algos.make_train_fns(other, env, demos), keys, path, chunk_iters=2, batched=True)
+    algos.check_resumable(apply_overrides(cfg, ["num_iters=9"]), path)  # num_iters alone may differ
     # a finished run is extended with a larger num_iters (the only key that may differ)
     longer = apply_overrides(cfg, ["num_iters=6"])
     state_c, hist_c = algos.train_resumable(longer, fns, keys, path, chunk_iters=2, batched=True)

@@ -24,6 +24,9 @@ def test_config_resolves_for_every_object_and_algorithm(obj, algo):
         assert paper.train.num_traj == 200 and paper.env.horizon == 400
     if algo == "dapg":
         assert (paper.train.dapg.lambda0, paper.train.dapg.lambda1) == (0.1, 0.99)
+        # the cpu preset's short schedule: BC start, steps in demo-normalised coordinates
+        cpu = common.make_config("relocate", obj, algo, "cpu").train
+        assert cpu.dapg.bc_init and cpu.trpo.normalize and not paper.train.trpo.normalize
     if algo == "soil":
         assert (paper.train.soil.lambda0, paper.train.soil.lambda1) == (0.01, 0.99)
 
@@ -96,6 +99,11 @@ def test_smoke_run_per_algorithm(algo, demo_file, tmp_path, capsys):
     again = relocate.main(args)
     assert again["iterations"] == 2
     assert again["success_per_seed"] == ev["success_per_seed"]
+    # The same run under another setting is refused, naming it, and its config.json is kept.
+    saved = (run / "config.json").read_text()
+    with pytest.raises(ValueError, match=r"train.num_traj: 4 in the checkpoint, 5 now"):
+        relocate.main(args + ["train.num_traj=5"])
+    assert (run / "config.json").read_text() == saved
     # The saved policy re-evaluates; the last line is what scripts read.
     capsys.readouterr()
     evaluate.main([str(run), "--episodes", "2"])
