@@ -101,8 +101,8 @@ def test_smoke_run_per_algorithm(algo, demo_file, tmp_path, capsys):
     assert again["success_per_seed"] == ev["success_per_seed"]
     # The same run under another setting is refused, naming it, and its config.json is kept.
     saved = (run / "config.json").read_text()
-    with pytest.raises(ValueError, match=r"train.num_traj: 4 in the checkpoint, 5 now"):
-        relocate.main(args + ["train.num_traj=5"])
+    with pytest.raises(ValueError, match=r"train.eval_episodes: 2 in the checkpoint, 3 now"):
+        relocate.main(args + ["train.eval_episodes=3"])
     assert (run / "config.json").read_text() == saved
     # The saved policy re-evaluates; the last line is what scripts read.
     capsys.readouterr()
