@@ -490,14 +490,17 @@ def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def check_resumable(cfg: TrainConfig, path: str | os.PathLike, key_prefix: str = "") -> None:
     """Raises if the checkpoint at ``path`` (if any) was written with another config.
 
-    The configs may differ in ``num_iters`` alone. The error names each differing key
-    (``key_prefix`` + its override name, e.g. ``train.`` in an experiment) with the
-    checkpoint's value and the new one: a changed default or preset shows up there.
+    The configs may differ in ``num_iters`` alone. A key the checkpoint lacks (an option
+    added after it was written) matches its default, since an option's default is the
+    behaviour from before it existed. The error names each differing key (``key_prefix`` +
+    its override name, e.g. ``train.`` in an experiment) with the checkpoint's value and the
+    new one: a changed default or preset shows up there.
     """
     if not os.path.exists(path):
         return
     saved = checkpoint.read_metadata(path)["config"]
     old, new = (_flat(json.loads(c)) if c else {} for c in (saved, checkpoint.config_json(cfg)))
+    old = {**_flat(json.loads(checkpoint.config_json(type(cfg)()))), **old} if old else old
     diff = [f"{key_prefix}{k}: {old.get(k, '<absent>')!r} in the checkpoint, {new.get(k, '<absent>')!r} now"
             for k in sorted(set(old) | set(new)) if k != "num_iters" and old.get(k) != new.get(k)]
     if diff:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -417,3 +418,22 @@ def test_checkpoint_round_trip_and_errors(tmp_path):
     with pytest.raises(ValueError, match="not a dexmv-jax checkpoint"):
         np.savez(tmp_path / "other.npz", a=np.zeros(2))
         checkpoint.load(tmp_path / "other.npz", like)
+
+
+def test_resume_check_reads_an_option_added_later_as_its_default(tmp_path):
+    """A checkpoint written before an option existed resumes under that option's default only."""
+    cfg = algos.default_config("dapg")
+    path = tmp_path / "ckpt.npz"
+    checkpoint.save(path, {"x": jnp.zeros(2)}, cfg)
+    with np.load(path) as f:
+        arrays = dict(f)
+    old = json.loads(str(arrays["__config__"]))
+    del old["value"]["normalize"]  # as written before ``value.normalize`` was added
+    arrays["__config__"] = np.asarray(json.dumps(old))
+    np.savez(path, **arrays)
+    algos.check_resumable(cfg, path)
+    algos.check_resumable(apply_overrides(cfg, ["num_iters=7"]), path)
+    with pytest.raises(ValueError, match=r"value.normalize: False in the checkpoint, True now"):
+        algos.check_resumable(apply_overrides(cfg, ["value.normalize=true"]), path)
+    with pytest.raises(ValueError, match=r"trpo.max_kl: 0.01 in the checkpoint, 0.02 now"):
+        algos.check_resumable(apply_overrides(cfg, ["trpo.max_kl=0.02"]), path)
