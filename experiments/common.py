@@ -209,7 +209,9 @@ class MetricsLogger:
     """Streams training metrics to stdout, ``metrics.csv`` and TensorBoard as they arrive.
 
     Called on the host by the trainer's callback (batched over seeds: values ``[S]``).
-    Prints iteration, return, success, env steps/s and the time left.
+    Prints iteration, return, success, env steps/s and the time left. A run resumed at
+    ``start_iter`` first drops the CSV rows of iterations ``>= start_iter``: a killed job
+    logged them after its last checkpoint, and they are about to be run again.
     """
 
     def __init__(self, directory: Path, total_iters: int, steps_per_iter: int, start_iter: int = 0):
@@ -220,6 +222,22 @@ class MetricsLogger:
         self.t0 = time.perf_counter()
         self.last_iter = start_iter
         self._writer = None
+        for kind in ("train", "eval"):
+            self._drop_rows_from(self.directory / f"metrics_{kind}.csv", start_iter)
+
+    @staticmethod
+    def _drop_rows_from(path: Path, start_iter: int) -> None:
+        if not path.exists():
+            return
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            header, rows = reader.fieldnames or [], list(reader)
+        kept = [r for r in rows if int(float(r["iteration"])) < start_iter]
+        if len(kept) < len(rows):
+            with open(path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=header, restval="")
+                w.writeheader()
+                w.writerows(kept)
 
     def _tb(self):
         if self._writer is None:

@@ -43,6 +43,23 @@ def test_metrics_csv_widens_its_header_for_a_metric_added_on_resume(tmp_path):
     np.testing.assert_array_equal(rows["value/explained_variance"], [np.nan, 0.5])
 
 
+def test_metrics_csv_of_a_resumed_run_drops_the_iterations_run_again(tmp_path):
+    """A job killed after its last checkpoint (iteration 2) had logged iterations 2 and 3; the
+    resumed run logs them again, so each iteration appears once, with the new values."""
+    log = common.MetricsLogger(tmp_path, 4, 10)
+    for it in range(4):
+        log({"iteration": np.array(it), "train/return": np.array(float(it))})
+    log({"iteration": np.array(1), "eval/return": np.array(5.0)})
+    log({"iteration": np.array(3), "eval/return": np.array(7.0)})
+    resumed = common.MetricsLogger(tmp_path, 4, 10, start_iter=2)
+    for it in (2, 3):
+        resumed({"iteration": np.array(it), "train/return": np.array(10.0 + it)})
+    rows = common.read_csv(tmp_path / "metrics_train.csv")
+    np.testing.assert_array_equal(rows["iteration"], [0, 1, 2, 3])
+    np.testing.assert_array_equal(rows["train/return"], [0.0, 1.0, 12.0, 13.0])
+    np.testing.assert_array_equal(common.read_csv(tmp_path / "metrics_eval.csv")["iteration"], [1])
+
+
 def test_pour_presets_drop_noslip_except_paper():
     for preset, want in (("cpu", 0), ("smoke", 0), ("paper", None)):
         assert common.make_config("pour", None, "dapg", preset).env.physics.noslip_iterations == want
