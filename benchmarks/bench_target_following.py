@@ -46,7 +46,7 @@ def following(obj: np.ndarray, target: np.ndarray, lift: np.ndarray, success: np
     """The table's figures from :func:`final_positions`' arrays."""
     lifted = lift > min_lift
     out = {"success": float(success.mean()), "lifted": float(lifted.mean()),
-           "success | lifted": float(success[lifted].mean()) if lifted.any() else float("nan")}
+           "success among lifted": float(success[lifted].mean()) if lifted.any() else float("nan")}
     for k, axis in enumerate("xyz"):
         if lifted.sum() >= 3:
             t, o = target[lifted, k], obj[lifted, k]

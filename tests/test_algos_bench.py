@@ -46,4 +46,4 @@ def test_target_following_separates_following_from_a_fixed_carry():
     for axis in "xyz":
         assert abs(follows[f"slope {axis}"] - 1.0) < 0.2 and follows[f"corr {axis}"] > 0.9
         assert abs(fixed[f"slope {axis}"]) < 0.2
-    assert follows["success | lifted"] == 1.0 and fixed["success | lifted"] == 0.0
+    assert follows["success among lifted"] == 1.0 and fixed["success among lifted"] == 0.0
