@@ -60,6 +60,7 @@ from algos.dapg import dapg_term
 from algos.demos import Demos, FlatDemos, as_demos, flatten_demos
 from algos.gail import gail_term
 from algos.soil import soil_term
+from dexmv_jax import config as config_lib
 
 Callback = Callable[[dict[str, np.ndarray]], None]
 
@@ -476,17 +477,6 @@ def _jitted(fns: TrainFns, batched: bool) -> tuple[Callable, Callable]:
     return per_fns[batched]
 
 
-def _flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested config dict -> ``{"a.b": value}`` (the override syntax's keys)."""
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
 def check_resumable(cfg: TrainConfig, path: str | os.PathLike, key_prefix: str = "") -> None:
     """Raises if the checkpoint at ``path`` (if any) was written with another config.
 
@@ -498,9 +488,14 @@ def check_resumable(cfg: TrainConfig, path: str | os.PathLike, key_prefix: str =
     """
     if not os.path.exists(path):
         return
-    saved = checkpoint.read_metadata(path)["config"]
-    old, new = (_flat(json.loads(c)) if c else {} for c in (saved, checkpoint.config_json(cfg)))
-    old = {**_flat(json.loads(checkpoint.config_json(type(cfg)()))), **old} if old else old
+
+    def flat(c: str) -> dict[str, Any]:  # the override syntax's keys, values as JSON gives them
+        return config_lib.flatten_dict(json.loads(c)) if c else {}
+
+    old = flat(checkpoint.read_metadata(path)["config"])
+    if old:
+        old = {**flat(checkpoint.config_json(type(cfg)())), **old}
+    new = flat(checkpoint.config_json(cfg))
     diff = [f"{key_prefix}{k}: {old.get(k, '<absent>')!r} in the checkpoint, {new.get(k, '<absent>')!r} now"
             for k in sorted(set(old) | set(new)) if k != "num_iters" and old.get(k) != new.get(k)]
     if diff:

@@ -43,6 +43,17 @@ def flatten(cfg: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def flatten_dict(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flattens :func:`to_dict` (or its JSON) output into ``{"a.b.c": value}``, lists as tuples."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        if isinstance(v, Mapping):
+            out.update(flatten_dict(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
 def valid_keys(cfg: Any) -> list[str]:
     return sorted(flatten(cfg))
 
@@ -165,14 +176,4 @@ def to_json(cfg: Any) -> str:
 
 def from_dict(cfg: Any, data: Mapping[str, Any]) -> Any:
     """Rebuilds a config of the same type as ``cfg`` from :func:`to_dict` output."""
-    flat: dict[str, Any] = {}
-
-    def walk(d: Mapping[str, Any], prefix: str) -> None:
-        for k, v in d.items():
-            if isinstance(v, Mapping):
-                walk(v, f"{prefix}{k}.")
-            else:
-                flat[f"{prefix}{k}"] = tuple(v) if isinstance(v, list) else v
-
-    walk(data, "")
-    return apply_overrides(cfg, flat)
+    return apply_overrides(cfg, flatten_dict(data))

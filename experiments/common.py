@@ -234,10 +234,14 @@ class MetricsLogger:
             header, rows = reader.fieldnames or [], list(reader)
         kept = [r for r in rows if int(float(r["iteration"])) < start_iter]
         if len(kept) < len(rows):
-            with open(path, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=header, restval="")
-                w.writeheader()
-                w.writerows(kept)
+            MetricsLogger._rewrite(path, header, kept)
+
+    @staticmethod
+    def _rewrite(path: Path, header: list[str], rows: list[dict]) -> None:
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=header, restval="")
+            w.writeheader()
+            w.writerows(rows)
 
     def _tb(self):
         if self._writer is None:
@@ -289,10 +293,7 @@ class MetricsLogger:
         if header:
             with open(path, newline="") as f:
                 rows = list(csv.DictReader(f))
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=header + added, restval="")
-            w.writeheader()
-            w.writerows(rows + [row])
+        self._rewrite(path, header + added, rows + [row])
 
     def _print_train(self, it: int, row: dict) -> None:
         # ``it`` is the 0-based index of the iteration just finished.
