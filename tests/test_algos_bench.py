@@ -47,3 +47,27 @@ def test_target_following_separates_following_from_a_fixed_carry():
         assert abs(follows[f"slope {axis}"] - 1.0) < 0.2 and follows[f"corr {axis}"] > 0.9
         assert abs(fixed[f"slope {axis}"]) < 0.2
     assert follows["success among lifted"] == 1.0 and fixed["success among lifted"] == 0.0
+
+
+def test_bench_contact_cost_times_policy_states(capsys):
+    from benchmarks import bench_contact_cost
+
+    policy = "results/relocate-mug-dapg-envreplay-norm-s1-450/policy.npz"
+    rows = bench_contact_cost.main(["--obj", "mug", "--policy", policy, "--episodes", "2",
+                                    "--at", "0", "30", "--noslip", "20", "0", "--steps", "10",
+                                    "--repeats", "1"])
+    table = capsys.readouterr().out
+    assert "| env step | contacts after the timed steps | noslip 20 | noslip 0 | noslip 20 x |" in table
+    assert [r["step"] for r in rows] == [0, 30]
+    for r in rows:
+        assert set(r["rate"]) == {20, 0} and min(r["rate"].values()) > 0
+        assert r["cost"][20] == pytest.approx(r["rate"][0] / r["rate"][20])
+    # By env step 30 the policy's hand is at the mug and the mug rests on the table.
+    assert rows[1]["contacts"] > 0
+
+
+def test_bench_contact_cost_needs_the_noslip_off_reference():
+    from benchmarks import bench_contact_cost
+
+    with pytest.raises(SystemExit):
+        bench_contact_cost.main(["--obj", "mug", "--policy", "x.npz", "--noslip", "20", "5"])
