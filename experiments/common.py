@@ -93,6 +93,12 @@ def preset_overrides(preset: str, algo: str, task: str = "relocate") -> list[str
       every 10 (6M env steps; sized for 20 minutes from bench_train's ~5,600 env steps/s, a
       DAPG seed measured 36 minutes at 2,600 env steps/s, RESULTS.md); DAPG starts from BC
       pre-training on the demos and steps in demo-normalised coordinates (``trpo.normalize``).
+      Measured against that budget: a policy that grasps makes the physics 2-3x dearer
+      (benchmarks/bench_contact_cost), so a DAPG seed's 300 iterations took 1 h 50 min beside a
+      second run, and DAPG on the mug reaches the paper's level only with
+      ``train.num_iters=450`` (two seeds 0.98 and 0.72 against 0.59 and 0.36 at 300,
+      RESULTS.md). The preset keeps 300 so that the table's 19 seed-runs stay within a few
+      sittings; 450 is the setting for a result.
     * ``smoke``: a minute: a few short iterations, for CI and for checking a set-up.
 
     ``cpu`` and ``smoke`` run pour without noslip iterations: with 12 particles in the mug,

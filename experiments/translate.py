@@ -1100,39 +1100,48 @@ def _final_metrics(env):
 
 
 def contact_report(env, obj: str, dataset: dict, object_body: str = "object", obj_adr: int = 30) -> dict:
-    """Hold-phase fingertips against the object's collision geometry (demo states).
+    """Hold-phase fingertips against the object's collision geoms (demo states).
 
     The hold phase is every state where the demo's object is more than 2 cm above its start
     and, where the dataset has ``held``, fully held (place inside lets go in the mug).
     Passes when at least 3 fingertips including the thumb are within 1 cm of the surface and
-    none is more than 5 mm inside it.
+    none is more than 5 mm inside it. A fingertip is its distal collision capsule, measured
+    with MuJoCo's own geom distance: the tip sites sit on the capsules' axes, a radius (7 mm,
+    the thumb 9 mm) inside the pad, so a site's distance would count a thumb touching the
+    object as 9 mm away and hide a capsule lying inside it.
     """
     import mujoco
-    from envs import objects, scene
+    from envs import scene
 
     m = env.mj_model
     d = mujoco.MjData(m)
-    sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
     body = m.body(object_body).id
-    prims = objects.collision_primitives(obj, scale=env.cfg.object_scale)
+    collides = (m.geom_contype | m.geom_conaffinity) != 0
+    object_geoms = np.flatnonzero((m.geom_bodyid == body) & collides)
+    tip_geoms = [np.flatnonzero((m.geom_bodyid == m.site_bodyid[m.site(s).id]) & collides)
+                 for s in scene.FINGERTIP_SITES]
+    if object_geoms.size == 0 or any(g.size == 0 for g in tip_geoms):
+        raise ValueError(f"{obj}: the model lacks collision geoms on {object_body!r} or on a fingertip")
+    reach = 0.05  # distances beyond this are reported as this (only < 1 cm matters)
     q, mask = dataset["qpos"], dataset["mask"]
     held = dataset.get("held", np.ones_like(mask))
     z = obj_adr + 2
-    ok_frames, inside_max, n_hold = [], 0.0, 0
+    ok_frames, deep, inside_max, n_hold = [], [], 0.0, 0
     for i in range(q.shape[0]):
         z0 = q[i, 0, z]
         for t in np.flatnonzero((mask[i] > 0) & (held[i] >= 1.0) & (q[i, :, z] > z0 + 0.02))[::5]:
             d.qpos[:] = q[i, t]
             mujoco.mj_kinematics(m, d)
-            R = d.xmat[body].reshape(3, 3)
-            local = (np.stack([d.site_xpos[s] for s in sites]) - d.xpos[body]) @ R
-            sdf = objects.primitive_sdf(local, prims)
-            near = sdf < 0.01
-            ok_frames.append(bool(near[0] and near.sum() >= 3 and sdf.min() > -0.005))
-            inside_max = max(inside_max, float(-sdf.min()))
+            dist = np.array([min(mujoco.mj_geomDistance(m, d, int(a), int(b), reach, None)
+                                 for a in tips for b in object_geoms) for tips in tip_geoms])
+            near = dist < 0.01
+            deep.append(bool(dist.min() <= -0.005))
+            ok_frames.append(bool(near[0] and near.sum() >= 3 and not deep[-1]))
+            inside_max = max(inside_max, float(-dist.min()))
             n_hold += 1
     return {"hold_frames_checked": n_hold,
             "hold_contact_pass_fraction": float(np.mean(ok_frames)) if ok_frames else 0.0,
+            "hold_deep_fraction": float(np.mean(deep)) if deep else 0.0,
             "hold_max_penetration_m": inside_max}
 
 
@@ -1163,6 +1172,7 @@ def format_summary(summary: dict) -> str:
         ("replay success", f"{100 * summary['replay_success']:.0f} %"),
         ("replay score (task metric)", f"{summary['replay_score']:.3f}" if "replay_score" in summary else "-"),
         ("hold frames passing the fingertip check", f"{100 * summary['hold_contact_pass_fraction']:.0f} %"),
+        ("hold frames with a fingertip > 5 mm inside", f"{100 * summary['hold_deep_fraction']:.0f} %"),
         ("max fingertip penetration (mm)", f"{1000 * summary['hold_max_penetration_m']:.1f}"),
         ("translation time (s)", f"{summary['total_seconds']:.1f}"),
     ]
