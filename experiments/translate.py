@@ -93,18 +93,33 @@ class GraspConfig:
         while the grasp snap's one correction fits the converged pose of the middle frame).
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
         Gauss-Newton on the object's collision primitives at the middle held frame).
+      rigid_hold: with ``snap``, keep the snapped hand rigid on the object over the hold: every
+        fully held frame takes the snapped middle frame's hand and wrist joints, and the arm's
+        root joints are solved so that the palm keeps its pose relative to the object
+        (:func:`hold_arm`); the ramps blend into it by their hold weight. The stabilised human
+        hand is rigid on the object there, but the per-frame retargeting drifts: on a clamp
+        demo the palm moved about 1 cm against the clamp within two video frames (the arm
+        follows the wrist to about 8 mm), which put a fingertip 8 mm inside it where the
+        middle frame's fingertips touched it.
       contact_reach: a finger is in contact when its human fingertip is within this of the
         surface (m); the thumb and at least ``min_contacts`` fingers always are.
       min_contacts: fewest fingers in contact, thumb included.
-      tip_offset: target signed distance of a fingertip site in contact to the surface (m):
-        Adroit's tip sites sit on the distal capsules' axes, 7 mm (thumb 9 mm) inside the pad,
-        so 7 mm is pad contact.
+      tip_gap: target gap (m) between the pad of a fingertip in contact (its distal collision
+        capsule) and the surface. The snap measures the tip sites, which sit on the capsules'
+        axes a radius inside the pad (7.05 mm, the thumb 9.18 mm), so a site's target distance
+        is its capsule's radius plus this. (A single 7 mm target for every site put the thumb
+        2 mm inside by design, against the penetration bound.)
       clear_offset: smallest signed distance of the other fingertips (m).
       clear_hand: also push every other hand geom (palm, phalanges) out of the object and the
         table, using MuJoCo's own collision detection on the env's geoms: a reference pose
         that penetrates cannot be reached by the simulated hand, so it would only show up as
         tracking error and as contact forces the actions did not plan for.
       penetration_tol: penetration (m) a hand geom may keep with ``clear_hand``.
+      penetration_scale: the penetration residuals' scale against the fingertip targets' (the
+        cost weighs it squared). At 1 the joint regularisation could hold a finger inside
+        the object: a little finger retargeted fully curled 10 mm into a mustard bottle was
+        left 8 mm inside, where taking it out moves its joints by about 1 rad in all; at 3 it
+        ends 1.3 mm inside (10 bottle demos: deepest fingertip 8.8 -> 3.9 mm).
       clear_self: with ``clear_hand``, also part hand geoms that penetrate each other (the
         human fingers retargeted onto the larger robot hand overlap, mostly ring and little).
       snap_iters: Levenberg-Marquardt iterations per frame of the clearing before the hold.
@@ -137,12 +152,14 @@ class GraspConfig:
     ramp_frames: int = 6
     hold_temporal: bool = False
     snap: bool = True
+    rigid_hold: bool = True
     contact_reach: float = 0.03
     min_contacts: int = 3
-    tip_offset: float = 0.007
+    tip_gap: float = 0.0
     clear_offset: float = 0.005
     clear_hand: bool = True
     penetration_tol: float = 0.001
+    penetration_scale: float = 3.0
     clear_self: bool = True
     snap_iters: int = 20
     clear_passes: int = 3
@@ -511,18 +528,81 @@ def _set_object(m, d, pose: np.ndarray, joint: str) -> None:
     d.qpos[adr + 3:adr + 7] = Rotation.from_matrix(pose[:3, :3]).as_quat()[[3, 0, 1, 2]]
 
 
+def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_init: np.ndarray,
+             joints, palm: str, lever: float = 0.1, iters: int = 30) -> np.ndarray:
+    """Joints ``[K, A]`` that carry the palm of ``q_grip`` rigidly with the object.
+
+    ``q_grip [30]`` grips the object at its pose ``pose_grip [4, 4]``; for each object pose of
+    ``poses [K, 4, 4]`` the palm's target is the same pose relative to the object.
+    Levenberg-Marquardt on the palm's position error (m) and orientation error (rotation
+    vector times ``lever``, m: 0.1 rad costs as much as 1 cm, about what it moves the
+    fingertips) over the ``A`` joints named ``joints`` (the others keep ``q_grip``'s values),
+    from ``q_init [K, A]`` and regularised weakly towards it (the arm and the wrist together
+    are redundant), inside the joints' ranges. A target beyond the ranges is reached as
+    closely as they allow: the arm's forward slide ends at 0.2 m, and a fixed wrist could not
+    follow some carried clamps' orientation without it.
+    """
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    d = mujoco.MjData(m)
+    body = m.body(palm).id
+    ids = [m.joint(j).id for j in joints]
+    qadr, dadr = m.jnt_qposadr[ids], m.jnt_dofadr[ids]
+    lo, hi = m.jnt_range[ids].T
+    d.qpos[:q_grip.size] = q_grip
+    mujoco.mj_kinematics(m, d)
+    rel_R = pose_grip[:3, :3].T @ d.xmat[body].reshape(3, 3)
+    rel_p = pose_grip[:3, :3].T @ (d.xpos[body] - pose_grip[:3, 3])
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    reg = 1e-6 * np.eye(len(ids))
+
+    def error(z, R_t, p_t):
+        d.qpos[qadr] = z
+        mujoco.mj_kinematics(m, d)
+        rot = Rotation.from_matrix(R_t @ d.xmat[body].reshape(3, 3).T).as_rotvec()
+        return np.concatenate([p_t - d.xpos[body], lever * rot])
+
+    out = np.empty((len(poses), len(ids)))
+    for k, (pose, z0) in enumerate(zip(poses, q_init)):
+        R_t, p_t = pose[:3, :3] @ rel_R, pose[:3, :3] @ rel_p + pose[:3, 3]
+        z = np.clip(np.array(z0, np.float64), lo, hi)
+        e = error(z, R_t, p_t)
+        cost, lam = e @ e + (z - z0) @ reg @ (z - z0), 1e-3
+        for _ in range(iters):
+            if np.abs(e).max() < 1e-7:
+                break
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacBody(m, d, jacp, jacr, body)
+            J = np.concatenate([jacp, lever * jacr])[:, dadr]
+            H = J.T @ J + reg
+            z_new = np.clip(z + np.linalg.solve(H + lam * np.diag(np.diag(H)), J.T @ e - reg @ (z - z0)), lo, hi)
+            e_new = error(z_new, R_t, p_t)
+            cost_new = e_new @ e_new + (z_new - z0) @ reg @ (z_new - z0)
+            if cost_new < cost:
+                z, e, cost, lam = z_new, e_new, cost_new, lam * 0.3
+            else:
+                lam *= 10.0
+                error(z, R_t, p_t)  # back to the accepted joints for the next Jacobian
+                if lam > 1e6:
+                    break
+        out[k] = z
+    return out
+
+
 def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, contacts: np.ndarray,
                     prims, cfg, object_joint: str = "object_joint") -> np.ndarray:
     """Moves the robot fingertips in contact onto the held object's surface.
 
     The robot hand is larger than the human one, so matching the scaled human vectors leaves its
     fingertips off the object. At the middle fully held frame the hand joints (wrist and arm
-    fixed) are solved by Gauss-Newton so that each fingertip in contact sits ``tip_offset``
-    outside the collision surface and no other fingertip is closer than ``clear_offset``; the
+    fixed) are solved by Gauss-Newton so that the pad of each fingertip in contact sits
+    ``tip_gap`` off the collision surface and no other fingertip is closer than ``clear_offset``; the
     arm's slide joints may shift the whole hand too (a world translation, regularised more
     strongly), which absorbs the offset the hand-pose noise leaves after averaging. The change
     is added to every held frame, weighted by ``held`` (the hand is rigid on the object there,
-    so one correction fits all of them). Then, before the hold (its ramp included), fingertips
+    so one correction fits all of them); with ``rigid_hold`` the fully held frames then take
+    the middle frame's snapped hand itself, carried with the object by the arm. Then, before the hold (its ramp included), fingertips
     closer to the resting object than ``clear_offset`` and (``clear_hand``) penetrating hand
     geoms are pulled back frame by frame (smoothed over 5 frames, ``clear_passes`` passes).
 
@@ -554,6 +634,14 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
 
     # hand joints (after the arm and WRJ1/WRJ0) and the arm's world-frame slides ARTx/y/z
     hand_vars = np.asarray([k >= 8 for k in space.free])
+    # the joints that carry the palm (the arm and the wrist: the leading joints of ``q``)
+    palm_chain, b = set(), m.body(robot.palm).id
+    while b:
+        palm_chain.add(b)
+        b = m.body_parentid[b]
+    n_carry = sum(m.jnt_bodyid[m.joint(j).id] in palm_chain for j in robot.joints)
+    if robot.joints[:n_carry] != tuple(j for j in robot.joints if m.jnt_bodyid[m.joint(j).id] in palm_chain):
+        raise ValueError(f"{robot.name}: the joints that carry the palm must lead its joints")
     slide_vars = np.asarray([k < 3 for k in space.free])
     moving = hand_vars | slide_vars
     sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
@@ -563,6 +651,12 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     robot_root = m.body_rootid[m.jnt_bodyid[0]]
     robot_geom = m.body_rootid[m.geom_bodyid] == robot_root
     tip_bodies = {m.site_bodyid[s] for s in sites}
+    # each site's distance to the surface when its capsule's pad touches it: the capsule's radius
+    collides = (m.geom_contype | m.geom_conaffinity) != 0
+    tip_target = gc.tip_gap + np.array([
+        m.geom_size[np.flatnonzero((m.geom_bodyid == m.site_bodyid[s]) & collides
+                                   & (m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE))[0], 0]
+        for s in sites])
     object_body = m.jnt_bodyid[m.joint(object_joint).id]
 
     # the same model with every hand geom's contact margin at ``approach_margin``: mj_collision
@@ -603,8 +697,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 b, sign = (b1, -1.0) if hand1 else (b2, 1.0)
                 mujoco.mj_jac(m, d, jac, None, c.pos, b)
                 row = sign * (n @ jac)
-            res.append(c.dist - bound)
-            rows.append(row)
+            res.append(gc.penetration_scale * (c.dist - bound))
+            rows.append(gc.penetration_scale * row)
         if not res:
             return np.zeros(0), np.zeros((0, m.nv))
         return np.asarray(res), np.stack(rows)
@@ -623,7 +717,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             mujoco.mj_comPos(m, d)
             tips = np.stack([d.site_xpos[s] for s in sites])
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
-            r = np.where(want_contact, sdf - gc.tip_offset, np.minimum(sdf - gc.clear_offset, 0.0))
+            r = np.where(want_contact, sdf - tip_target, np.minimum(sdf - gc.clear_offset, 0.0))
             rc, jc = hand_contacts(margin)
             rows = []
             for n_f, s in zip(n @ R.T, sites):  # d sdf / dq = n^T J_tip
@@ -667,6 +761,14 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             dq[3:8] = 0.0
             on = held[i] > 0
             out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))
+            if gc.rigid_hold:
+                on = np.flatnonzero(on)
+                grip = out[i, t]
+                rigid = np.repeat(grip[None], on.size, 0)
+                rigid[:, :n_carry] = hold_arm(m, grip, object_pose[i, t], object_pose[i, on],
+                                              out[i, on, :n_carry], robot.joints[:n_carry], robot.palm)
+                w = held[i, on, None]
+                out[i, on] = np.asarray(project((1.0 - w) * out[i, on] + w * rigid))
         # before the hold (the ramp into it included, so after the grasp correction above):
         # hand geoms that would poke into the resting object are pulled back (the robot's
         # longer fingers reach past the human ones during the approach). Smoothing keeps a
@@ -1126,7 +1228,7 @@ def contact_report(env, obj: str, dataset: dict, object_body: str = "object", ob
     q, mask = dataset["qpos"], dataset["mask"]
     held = dataset.get("held", np.ones_like(mask))
     z = obj_adr + 2
-    ok_frames, deep, inside_max, n_hold = [], [], 0.0, 0
+    ok_frames, deep, inside_max = [], [], 0.0
     for i in range(q.shape[0]):
         z0 = q[i, 0, z]
         for t in np.flatnonzero((mask[i] > 0) & (held[i] >= 1.0) & (q[i, :, z] > z0 + 0.02))[::5]:
@@ -1138,8 +1240,7 @@ def contact_report(env, obj: str, dataset: dict, object_body: str = "object", ob
             deep.append(bool(dist.min() <= -0.005))
             ok_frames.append(bool(near[0] and near.sum() >= 3 and not deep[-1]))
             inside_max = max(inside_max, float(-dist.min()))
-            n_hold += 1
-    return {"hold_frames_checked": n_hold,
+    return {"hold_frames_checked": len(ok_frames),
             "hold_contact_pass_fraction": float(np.mean(ok_frames)) if ok_frames else 0.0,
             "hold_deep_fraction": float(np.mean(deep)) if deep else 0.0,
             "hold_max_penetration_m": inside_max}

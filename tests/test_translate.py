@@ -347,6 +347,42 @@ def test_pour_and_place_demos_translate(task):
         np.testing.assert_allclose(ds["target"], np.broadcast_to(np.asarray(env.unwrapped.mug_pos), (2, 3)), atol=1e-6)
 
 
+def test_hold_arm_carries_the_palm_with_the_object():
+    """The arm's root joints keep the gripping palm's pose relative to a moving object."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+
+    from experiments import translate as tr
+    from retarget.robots import ADROIT
+
+    m = _env("mug").mj_model
+    d = mujoco.MjData(m)
+    palm = m.body(ADROIT.palm).id
+    q = np.mean(m.jnt_range[:30], 1)  # every joint mid-range: the arm is free to move both ways
+    grip = np.eye(4)
+    grip[:3, 3] = (0.0, -0.1, 0.05)
+    rng = np.random.default_rng(0)
+    poses = np.repeat(grip[None], 4, 0)
+    poses[:, :3, :3] = Rotation.from_rotvec(rng.uniform(-0.2, 0.2, (4, 3))).as_matrix()
+    poses[:, :3, 3] += rng.uniform(-0.03, 0.03, (4, 3))
+
+    def palm_in_object(qt, pose):
+        d.qpos[:30] = qt
+        mujoco.mj_kinematics(m, d)
+        return pose[:3, :3].T @ (d.xpos[palm] - pose[:3, 3]), pose[:3, :3].T @ d.xmat[palm].reshape(3, 3)
+
+    p0, R0 = palm_in_object(q, grip)
+    carry = ADROIT.joints[:8]  # the arm and the wrist
+    arm = tr.hold_arm(m, q, grip, poses, np.repeat(q[None, :8], 4, 0), carry, ADROIT.palm)
+    assert arm.shape == (4, 8)
+    for a, pose in zip(arm, poses):
+        p, R = palm_in_object(np.concatenate([a, q[8:]]), pose)
+        assert np.abs(p - p0).max() < 1e-4  # 0.1 mm
+        assert np.abs(Rotation.from_matrix(R @ R0.T).as_rotvec()).max() < 1e-4
+    # the object moved, so the arm did too
+    assert np.abs(arm - q[:8]).max() > 0.01
+
+
 def test_balanced_grip_cancels_the_net_push():
     """A thumb against three fingers: equal forces push the object toward the thumb's side."""
     from experiments import translate as tr
