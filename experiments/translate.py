@@ -13,7 +13,8 @@ the table frame; gaps filled, hand and object low-pass filtered) -> object-aware
 stabilisation (the object rests at one pose on the table until it is picked up, the hand is rigid on it
 while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the robot hand is
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
-others kept off it, and the palm and phalanges pushed out of the object and the table) ->
+others kept off it, and the palm and phalanges pushed out of the object and the table; over
+the hold the snapped hand is carried rigidly with the object by the arm and the wrist) ->
 minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques (fingertip grip forces and the held object's weight, the terms inverse dynamics without
 constraints cannot know) -> normalised actions -> a PI-tracked replay in the env whose applied
 controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the

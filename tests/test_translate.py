@@ -56,25 +56,21 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.034, can 0.039, mustard
-# 0.037, sugar box 0.040, clamp 0.063 rad; arm error 0.84-1.07 cm), with margin. The fingertip
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.028, can 0.033, mustard
+# 0.034, sugar box 0.021, clamp 0.062 rad; arm error 0.84-1.00 cm), with margin. The fingertip
 # check measures the distal capsules against the object's collision geoms: hold frames passing
-# 1.0 on the mug, the can and the box, 0.62 on the mustard bottle and 0.67 on the clamp; deepest
-# capsule 4.7 / 3.9 / 3.2 mm on those three, 8.8 mm on the bottle (the little finger curled into
-# it) and 7.9 mm on the clamp, so the translation's 5 mm gate holds on three of the five here
-# (BENCHMARKS.md has the 100-demo figures). Of these 3 demos the replays lift the mug, the can
-# and the clamps, not the bottle or the box: a clamp demo's replay once lifted it by 1.9 cm on one
-# of our CPUs and by just over 2 cm on another (the contact-rich replay amplifies float-level
-# differences of the compiled code), so the clamp's gate here is one lift in three, as the mug's
-# and the can's; the 100-demo rate is 56 %.
+# 1.0 on all five, deepest capsule 1.7-3.1 mm, so the translation's 5 mm gate is the bound here
+# on every object (BENCHMARKS.md has the 100-demo figures, where a few demos still exceed it).
+# Of these 3 demos the replays lift the mug, the can and the clamp once each, not the bottle or
+# the box. The contact-rich replays amplify float-level differences of the compiled code (a
+# clamp replay once lifted it by 1.9 cm on one of our CPUs and by just over 2 cm on another), so
+# the lift gate here is one lift in three; the 100-demo rates are 57-69 % on those objects.
 GATES = {
     "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
                     "large_clamp": 0.10},
     "arm_error": 0.012,
-    "penetration": {"mug": 0.006, "tomato_soup_can": 0.005, "mustard_bottle": 0.010,
-                    "sugar_box": 0.005, "large_clamp": 0.010},
-    "hold_pass": {"mug": 0.95, "tomato_soup_can": 0.95, "mustard_bottle": 0.5, "sugar_box": 0.95,
-                  "large_clamp": 0.55},
+    "penetration": {obj: 0.005 for obj in objects.RELOCATE_OBJECTS},
+    "hold_pass": {obj: 0.95 for obj in objects.RELOCATE_OBJECTS},
     "lift": {"mug": 1 / NUM, "tomato_soup_can": 1 / NUM, "mustard_bottle": 0.0, "sugar_box": 0.0,
              "large_clamp": 1 / NUM},
 }
