@@ -95,8 +95,8 @@ class GraspConfig:
       snap: move the robot fingertips in contact onto the object surface (hand joints only,
         Gauss-Newton on the object's collision primitives at the middle held frame).
       rigid_hold: with ``snap``, keep the snapped hand rigid on the object over the hold: every
-        fully held frame takes the snapped middle frame's hand and wrist joints, and the arm's
-        root joints are solved so that the palm keeps its pose relative to the object
+        fully held frame takes the snapped middle frame's finger joints, and the arm and wrist
+        joints are solved so that the palm keeps its pose relative to the object
         (:func:`hold_arm`); the ramps blend into it by their hold weight. The stabilised human
         hand is rigid on the object there, but the per-frame retargeting drifts: on a clamp
         demo the palm moved about 1 cm against the clamp within two video frames (the arm
@@ -540,8 +540,9 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
     fingertips) over the ``A`` joints named ``joints`` (the others keep ``q_grip``'s values),
     from ``q_init [K, A]`` and regularised weakly towards it (the arm and the wrist together
     are redundant), inside the joints' ranges. A target beyond the ranges is reached as
-    closely as they allow: the arm's forward slide ends at 0.2 m, and a fixed wrist could not
-    follow some carried clamps' orientation without it.
+    closely as they allow. The wrist is among the joints because the arm alone often cannot:
+    its forward slide ends at 0.2 m, and with the wrist fixed it stopped the exact palm pose
+    short in 7 of 10 clamp demos (the palm up to 83 mm off).
     """
     import mujoco
     from scipy.spatial.transform import Rotation
@@ -603,9 +604,10 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     strongly), which absorbs the offset the hand-pose noise leaves after averaging. The change
     is added to every held frame, weighted by ``held`` (the hand is rigid on the object there,
     so one correction fits all of them); with ``rigid_hold`` the fully held frames then take
-    the middle frame's snapped hand itself, carried with the object by the arm. Then, before the hold (its ramp included), fingertips
-    closer to the resting object than ``clear_offset`` and (``clear_hand``) penetrating hand
-    geoms are pulled back frame by frame (smoothed over 5 frames, ``clear_passes`` passes).
+    the middle frame's snapped hand itself, carried with the object by the arm and the wrist.
+    Then, before the hold (its ramp included), fingertips closer to the resting object than
+    ``clear_offset`` and (``clear_hand``) penetrating hand geoms are pulled back frame by frame
+    (smoothed over 5 frames, ``clear_passes`` passes).
 
     Returns:
       ``q [N, T, 30]`` (a new array), inside the joint and coupling limits.
