@@ -99,9 +99,8 @@ class GraspConfig:
         joints are solved so that the palm keeps its pose relative to the object
         (:func:`hold_arm`); the ramps blend into it by their hold weight. The stabilised human
         hand is rigid on the object there, but the per-frame retargeting drifts: on a clamp
-        demo the palm moved about 1 cm against the clamp within two video frames (the arm
-        follows the wrist to about 8 mm), which put a fingertip 8 mm inside it where the
-        middle frame's fingertips touched it.
+        demo the palm moved about 1 cm against the clamp within two video frames, which put a
+        fingertip 8 mm inside it where the middle frame's fingertips touched it.
       contact_reach: a finger is in contact when its human fingertip is within this of the
         surface (m); the thumb and at least ``min_contacts`` fingers always are.
       min_contacts: fewest fingers in contact, thumb included.
