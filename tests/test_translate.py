@@ -196,7 +196,10 @@ def test_demos_from_the_reset_pose_in_replayed_states():
     from experiments import translate as tr
     from retarget import tracking
 
-    env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted"))
+    # with the grasp snap's rigid hold none of these 3 demos' replays from the reset pose lifts
+    # the mug (measured; the 100-demo rate from the reset pose is not yet re-measured), so this
+    # test of the start, the replayed states and the keep rule runs the snap without it
+    env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted", "grasp.rigid_hold=false"))
     _, _, ref = _translate("mug")
     start = np.asarray(env.sample_init(__import__("jax").random.PRNGKey(0))[0])[:30]
     n = s["num_demos"]
