@@ -528,8 +528,35 @@ def _set_object(m, d, pose: np.ndarray, joint: str) -> None:
     d.qpos[adr + 3:adr + 7] = Rotation.from_matrix(pose[:3, :3]).as_quat()[[3, 0, 1, 2]]
 
 
+def _collides(m) -> np.ndarray:
+    """``[ngeom]`` which geoms take part in collisions."""
+    return (m.geom_contype | m.geom_conaffinity) != 0
+
+
+def fingertip_geoms(m) -> list[np.ndarray]:
+    """The collision geom ids of each fingertip's body, in ``scene.FINGERTIP_SITES`` order."""
+    from envs import scene
+
+    collides = _collides(m)
+    return [np.flatnonzero((m.geom_bodyid == m.site_bodyid[m.site(s).id]) & collides)
+            for s in scene.FINGERTIP_SITES]
+
+
+def _palm_carriers(m, robot) -> int:
+    """How many of ``robot.joints`` carry its palm (the arm and the wrist); they must lead."""
+    chain, b = set(), m.body(robot.palm).id
+    while b:
+        chain.add(b)
+        b = m.body_parentid[b]
+    carries = [m.jnt_bodyid[m.joint(j).id] in chain for j in robot.joints]
+    n = sum(carries)
+    if not all(carries[:n]):
+        raise ValueError(f"{robot.name}: the joints that carry the palm must lead its joints")
+    return n
+
+
 def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_init: np.ndarray,
-             joints, palm: str, lever: float = 0.1, iters: int = 30) -> np.ndarray:
+             joints, palm: str, lever: float = 0.1, iters: int = 30, tol: float = 1e-6) -> np.ndarray:
     """Joints ``[K, A]`` that carry the palm of ``q_grip`` rigidly with the object.
 
     ``q_grip [30]`` grips the object at its pose ``pose_grip [4, 4]``; for each object pose of
@@ -538,13 +565,12 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
     vector times ``lever``, m: 0.1 rad costs as much as 1 cm, about what it moves the
     fingertips) over the ``A`` joints named ``joints`` (the others keep ``q_grip``'s values),
     from ``q_init [K, A]`` and regularised weakly towards it (the arm and the wrist together
-    are redundant), inside the joints' ranges. A target beyond the ranges is reached as
+    are redundant), inside the joints' ranges, until every error is below ``tol`` (m: 1 um). A target beyond the ranges is reached as
     closely as they allow. The wrist is among the joints because the arm alone often cannot:
     its forward slide ends at 0.2 m, and with the wrist fixed it stopped the exact palm pose
     short in 7 of 10 clamp demos (the palm up to 83 mm off).
     """
     import mujoco
-    from scipy.spatial.transform import Rotation
 
     d = mujoco.MjData(m)
     body = m.body(palm).id
@@ -558,10 +584,14 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     reg = 1e-6 * np.eye(len(ids))
 
+    quat, rot = np.zeros(4), np.zeros(3)
+
     def error(z, R_t, p_t):
         d.qpos[qadr] = z
         mujoco.mj_kinematics(m, d)
-        rot = Rotation.from_matrix(R_t @ d.xmat[body].reshape(3, 3).T).as_rotvec()
+        # the rotation vector by MuJoCo's own log map (scipy's took 60 % of the solve)
+        mujoco.mju_mat2Quat(quat, (R_t @ d.xmat[body].reshape(3, 3).T).ravel())
+        mujoco.mju_quat2Vel(rot, quat, 1.0)
         return np.concatenate([p_t - d.xpos[body], lever * rot])
 
     out = np.empty((len(poses), len(ids)))
@@ -571,7 +601,7 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
         e = error(z, R_t, p_t)
         cost, lam = e @ e + (z - z0) @ reg @ (z - z0), 1e-3
         for _ in range(iters):
-            if np.abs(e).max() < 1e-7:
+            if np.abs(e).max() < tol:
                 break
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacBody(m, d, jacp, jacr, body)
@@ -636,14 +666,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
 
     # hand joints (after the arm and WRJ1/WRJ0) and the arm's world-frame slides ARTx/y/z
     hand_vars = np.asarray([k >= 8 for k in space.free])
-    # the joints that carry the palm (the arm and the wrist: the leading joints of ``q``)
-    palm_chain, b = set(), m.body(robot.palm).id
-    while b:
-        palm_chain.add(b)
-        b = m.body_parentid[b]
-    n_carry = sum(m.jnt_bodyid[m.joint(j).id] in palm_chain for j in robot.joints)
-    if robot.joints[:n_carry] != tuple(j for j in robot.joints if m.jnt_bodyid[m.joint(j).id] in palm_chain):
-        raise ValueError(f"{robot.name}: the joints that carry the palm must lead its joints")
+    n_carry = _palm_carriers(m, robot)
     slide_vars = np.asarray([k < 3 for k in space.free])
     moving = hand_vars | slide_vars
     sites = [m.site(s).id for s in scene.FINGERTIP_SITES]
@@ -654,11 +677,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     robot_geom = m.body_rootid[m.geom_bodyid] == robot_root
     tip_bodies = {m.site_bodyid[s] for s in sites}
     # each site's distance to the surface when its capsule's pad touches it: the capsule's radius
-    collides = (m.geom_contype | m.geom_conaffinity) != 0
     tip_target = gc.tip_gap + np.array([
-        m.geom_size[np.flatnonzero((m.geom_bodyid == m.site_bodyid[s]) & collides
-                                   & (m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE))[0], 0]
-        for s in sites])
+        m.geom_size[g[m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE][0], 0] for g in fingertip_geoms(m)])
     object_body = m.jnt_bodyid[m.joint(object_joint).id]
 
     # the same model with every hand geom's contact margin at ``approach_margin``: mj_collision
@@ -1215,15 +1235,12 @@ def contact_report(env, obj: str, dataset: dict, object_body: str = "object", ob
     object as 9 mm away and hide a capsule lying inside it.
     """
     import mujoco
-    from envs import scene
 
     m = env.mj_model
     d = mujoco.MjData(m)
     body = m.body(object_body).id
-    collides = (m.geom_contype | m.geom_conaffinity) != 0
-    object_geoms = np.flatnonzero((m.geom_bodyid == body) & collides)
-    tip_geoms = [np.flatnonzero((m.geom_bodyid == m.site_bodyid[m.site(s).id]) & collides)
-                 for s in scene.FINGERTIP_SITES]
+    object_geoms = np.flatnonzero((m.geom_bodyid == body) & _collides(m))
+    tip_geoms = fingertip_geoms(m)
     if object_geoms.size == 0 or any(g.size == 0 for g in tip_geoms):
         raise ValueError(f"{obj}: the model lacks collision geoms on {object_body!r} or on a fingertip")
     reach = 0.05  # distances beyond this are reported as this (only < 1 cm matters)

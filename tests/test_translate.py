@@ -352,7 +352,8 @@ def test_pour_and_place_demos_translate(task):
 
 
 def test_hold_arm_carries_the_palm_with_the_object():
-    """The arm's root joints keep the gripping palm's pose relative to a moving object."""
+    """The arm and wrist joints keep the gripping palm's pose relative to a moving object;
+    ``_palm_carriers`` finds those joints: the 8 leading ones."""
     import mujoco
     from scipy.spatial.transform import Rotation
 
@@ -376,6 +377,7 @@ def test_hold_arm_carries_the_palm_with_the_object():
         return pose[:3, :3].T @ (d.xpos[palm] - pose[:3, 3]), pose[:3, :3].T @ d.xmat[palm].reshape(3, 3)
 
     p0, R0 = palm_in_object(q, grip)
+    assert tr._palm_carriers(m, ADROIT) == 8
     carry = ADROIT.joints[:8]  # the arm and the wrist
     arm = tr.hold_arm(m, q, grip, poses, np.repeat(q[None, :8], 4, 0), carry, ADROIT.palm)
     assert arm.shape == (4, 8)
