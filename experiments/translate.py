@@ -760,7 +760,12 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             z_new = np.clip(z + np.where(move, dz, 0.0), lower, upper)
             r_new, J_new, cost_new = residual(z_new)
             if cost_new < cost:
-                converged = cost - cost_new <= 1e-3 * cost
+                # or every residual is within 0.1 mm of its target (a contact's: of its bound,
+                # which has the tolerance): the rest of the budget only trades the
+                # regularisation against that last 0.1 mm, and the relative test alone never
+                # stopped the clearing's solves (5 mug demos: 669 of 899 ran all 20
+                # iterations, ending with a median largest residual of 0.07 mm)
+                converged = cost - cost_new <= 1e-3 * cost or np.abs(r_new).max() < 1e-4
                 z, r, J, cost, lam = z_new, r_new, J_new, cost_new, lam * 0.3
             else:
                 lam *= 10.0

@@ -197,8 +197,9 @@ def test_demos_from_the_reset_pose_in_replayed_states():
     from retarget import tracking
 
     # with the grasp snap's rigid hold none of these 3 demos' replays from the reset pose lifts
-    # the mug (measured; the 100-demo rate from the reset pose is not yet re-measured), so this
-    # test of the start, the replayed states and the keep rule runs the snap without it
+    # the mug, so this test of the start, the replayed states and the keep rule runs the snap
+    # without it (a draw of the 3: on 20 demos from the reset pose the rigid hold lifts 70 %
+    # against 65 % without it, BENCHMARKS.md)
     env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted", "grasp.rigid_hold=false"))
     _, _, ref = _translate("mug")
     start = np.asarray(env.sample_init(__import__("jax").random.PRNGKey(0))[0])[:30]
@@ -328,7 +329,8 @@ def test_pour_and_place_demos_translate(task):
 
     env = envs.make(task)
     # with the grasp snap's rigid hold neither of the 2 place-inside demos' replays lifts the
-    # banana (measured; not yet understood), so these demos are translated without it
+    # banana, so these demos are translated without it (on 10 demos it lifts 3 against 5
+    # without it, BENCHMARKS.md; relocate gains from it)
     cfg = config_lib.apply_overrides(tr.default_config(), ["grasp.rigid_hold=false"])
     ds, s = tr.translate(task, None, "synthetic", env=env, num=2, seed=0, cfg=cfg)
     H = env.horizon
