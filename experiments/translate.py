@@ -565,10 +565,11 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
     vector times ``lever``, m: 0.1 rad costs as much as 1 cm, about what it moves the
     fingertips) over the ``A`` joints named ``joints`` (the others keep ``q_grip``'s values),
     from ``q_init [K, A]`` and regularised weakly towards it (the arm and the wrist together
-    are redundant), inside the joints' ranges, until every error is below ``tol`` (m: 1 um). A target beyond the ranges is reached as
-    closely as they allow. The wrist is among the joints because the arm alone often cannot:
-    its forward slide ends at 0.2 m, and with the wrist fixed it stopped the exact palm pose
-    short in 7 of 10 clamp demos (the palm up to 83 mm off).
+    are redundant), inside the joints' ranges, until every error is below ``tol`` (m: 1 um).
+    A target beyond the ranges is reached as closely as they allow. The wrist is among the
+    joints because the arm alone often cannot: its forward slide ends at 0.2 m, and with the
+    wrist fixed it stopped the exact palm pose short in 7 of 10 clamp demos (the palm up to
+    83 mm off).
     """
     import mujoco
 
