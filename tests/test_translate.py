@@ -328,10 +328,10 @@ def test_pour_and_place_demos_translate(task):
     from dexmv_jax import config as config_lib
 
     env = envs.make(task)
-    # with the grasp snap's rigid hold neither of the 2 place-inside demos' replays lifts the
-    # banana, so these demos are translated without it (on 10 demos it lifts 3 against 5
-    # without it, BENCHMARKS.md; relocate gains from it)
-    cfg = config_lib.apply_overrides(tr.default_config(), ["grasp.rigid_hold=false"])
+    # pour runs the defaults; with the grasp snap's rigid hold neither of the 2 place-inside
+    # demos' replays lifts the banana, so those are translated without it (on 10 demos it lifts
+    # 3 against 5 without it, BENCHMARKS.md; relocate gains from it)
+    cfg = config_lib.apply_overrides(tr.default_config(), ["grasp.rigid_hold=false"] if task == "place_inside" else [])
     ds, s = tr.translate(task, None, "synthetic", env=env, num=2, seed=0, cfg=cfg)
     H = env.horizon
     assert ds["observations"].shape == (2, H, 43) and ds["actions"].shape == (2, H, 30)
