@@ -487,11 +487,12 @@ def _sdf_and_normal(points: np.ndarray, prims, eps: float = 1e-4) -> tuple[np.nd
     """Signed distance ``[K]`` and outward unit normal ``[K, 3]`` (object frame, central differences)."""
     from envs import objects
 
-    d = objects.primitive_sdf(points, prims)
-    offsets = np.concatenate([np.eye(3), -np.eye(3)]) * eps
-    grads = objects.primitive_sdf((points[:, None] + offsets[None]).reshape(-1, 3), prims).reshape(-1, 6)
-    n = (grads[:, :3] - grads[:, 3:]) / (2 * eps)
-    return d, n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+    # the points and their 6 offsets in one call: the clearing calls this for 5 points at a
+    # time, where each call's overhead outweighs its arithmetic
+    offsets = np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)]) * eps
+    sdf = objects.primitive_sdf((points[:, None] + offsets[None]).reshape(-1, 3), prims).reshape(-1, 7)
+    n = (sdf[:, 1:4] - sdf[:, 4:]) / (2 * eps)
+    return sdf[:, 0], n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
 
 
 def grasp_contacts(m, kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray, prims, gc) -> np.ndarray:
@@ -521,11 +522,14 @@ def grasp_contacts(m, kp: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
 
 
 def _set_object(m, d, pose: np.ndarray, joint: str) -> None:
-    from scipy.spatial.transform import Rotation
+    import mujoco
 
     adr = m.jnt_qposadr[m.joint(joint).id]
     d.qpos[adr:adr + 3] = pose[:3, 3]
-    d.qpos[adr + 3:adr + 7] = Rotation.from_matrix(pose[:3, :3]).as_quat()[[3, 0, 1, 2]]
+    quat = np.zeros(4)
+    # MuJoCo's conversion (w first): scipy's took a third of a clearing solve's set-up
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(pose[:3, :3], np.float64).ravel())
+    d.qpos[adr + 3:adr + 7] = quat
 
 
 def _collides(m) -> np.ndarray:
@@ -676,7 +680,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     out = q.copy()
     robot_root = m.body_rootid[m.jnt_bodyid[0]]
     robot_geom = m.body_rootid[m.geom_bodyid] == robot_root
-    tip_bodies = {m.site_bodyid[s] for s in sites}
+    tip_body = np.zeros(m.nbody, bool)
+    tip_body[m.site_bodyid[sites]] = True
     # each site's distance to the surface when its capsule's pad touches it: the capsule's radius
     tip_target = gc.tip_gap + np.array([
         m.geom_size[g[m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE][0], 0] for g in fingertip_geoms(m)])
@@ -690,41 +695,50 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     def hand_contacts(margin):
         """Penetrating contacts of hand geoms with anything else and (``clear_self``) with each
         other (the fingertips' distal geoms against the object only beyond the tolerance,
-        never the margin): ``(depth residual [K], d dist/d qvel [K, nv])``."""
+        never the margin): ``(depth residual [K], contacts)``; ``contacts`` is what
+        :func:`contact_rows` needs for their Jacobian, in the same state of ``d``."""
         if not gc.clear_hand:
-            return np.zeros(0), np.zeros((0, m.nv))
+            return np.zeros(0), None
         mujoco.mj_collision(m_approach if margin > 0 else m, d)
-        res, rows = [], []
-        for c in d.contact[:d.ncon]:
-            hand1, hand2 = robot_geom[c.geom1], robot_geom[c.geom2]
-            if not (hand1 or hand2):
-                continue
-            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-            # a fingertip's distal geom against the object: its site's distance is a target of
-            # its own, but the site sits on the capsule's axis 2 mm short of its end, so a site
-            # at ``clear_offset`` still leaves the capsule's length free to lie inside the object
-            tip_on_object = (b1 in tip_bodies and b2 == object_body) or (b2 in tip_bodies and b1 == object_body)
-            # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
-            bound = -gc.penetration_tol if (hand1 and hand2) or margin <= 0 or tip_on_object else margin
-            if c.dist >= bound:
-                continue
-            n = c.frame[:3]  # from geom1 to geom2: d dist = n^T (J2 - J1) dq
-            if hand1 and hand2:
-                if not gc.clear_self:
-                    continue
-                mujoco.mj_jac(m, d, jac, None, c.pos, b2)
+        # the contacts are filtered as arrays: most of them (the margin's near misses, the
+        # hand's own neighbouring geoms) are not violations, and a Python loop over every
+        # contact cost 40 % of the clearing's time
+        con = d.contact
+        g1, g2 = con.geom[:, 0], con.geom[:, 1]
+        hand1, hand2 = robot_geom[g1], robot_geom[g2]
+        b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
+        both = hand1 & hand2
+        # a fingertip's distal geom against the object: its site's distance is a target of
+        # its own, but the site sits on the capsule's axis 2 mm short of its end, so a site
+        # at ``clear_offset`` still leaves the capsule's length free to lie inside the object
+        tip_on_object = (tip_body[b1] & (b2 == object_body)) | (tip_body[b2] & (b1 == object_body))
+        # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
+        bound = np.where(both | (margin <= 0) | tip_on_object, -gc.penetration_tol, margin)
+        hit = np.flatnonzero((hand1 | hand2) & (con.dist < bound) & (gc.clear_self | ~both))
+        if not hit.size:
+            return np.zeros(0), None
+        found = (con.frame[hit, :3], con.pos[hit], b1[hit], b2[hit], hand1[hit], both[hit])
+        return gc.penetration_scale * (con.dist[hit] - bound[hit]), found
+
+    def contact_rows(found):
+        """``d dist / d qvel [K, nv]`` of the contacts ``hand_contacts`` found."""
+        if found is None:
+            return np.zeros((0, m.nv))
+        rows = []
+        for n, pos, b1, b2, hand1, both in zip(*found):  # n from geom1 to geom2: d dist = n^T (J2 - J1) dq
+            if both:
+                mujoco.mj_jac(m, d, jac, None, pos, b2)
                 row = n @ jac
-                mujoco.mj_jac(m, d, jac, None, c.pos, b1)
+                mujoco.mj_jac(m, d, jac, None, pos, b1)
                 row = row - n @ jac
             else:
                 b, sign = (b1, -1.0) if hand1 else (b2, 1.0)
-                mujoco.mj_jac(m, d, jac, None, c.pos, b)
+                mujoco.mj_jac(m, d, jac, None, pos, b)
                 row = sign * (n @ jac)
-            res.append(gc.penetration_scale * (c.dist - bound))
-            rows.append(gc.penetration_scale * row)
-        if not res:
-            return np.zeros(0), np.zeros((0, m.nv))
-        return np.asarray(res), np.stack(rows)
+            rows.append(row)
+        return gc.penetration_scale * np.stack(rows)
+
+    site_jac = np.zeros((len(sites), 3, m.nv))
 
     def solve(qt, pose, want_contact, move, iters, margin=0.0):
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
@@ -735,31 +749,41 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         reg = np.where(hand_vars, gc.joint_weight, gc.slide_weight)
 
         def residual(z):
+            """``(r, cost, linearisation)`` at ``z``; leaves ``d`` in that state."""
             d.qpos[:30] = to_q(z)
             mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            tips = np.stack([d.site_xpos[s] for s in sites])
+            tips = d.site_xpos[sites]
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
             r = np.where(want_contact, sdf - tip_target, np.minimum(sdf - gc.clear_offset, 0.0))
-            rc, jc = hand_contacts(margin)
-            rows = []
-            for n_f, s in zip(n @ R.T, sites):  # d sdf / dq = n^T J_tip
-                mujoco.mj_jacSite(m, d, jac, None, s)
-                rows.append(n_f @ jac[:, :30])
-            J = np.concatenate([np.stack(rows), jc[:, :30]]) @ E
+            rc, found = hand_contacts(margin)
             r = np.concatenate([r, rc])
-            return r, J, r @ r + np.sum(reg * (z - z0) ** 2)
+            return r, r @ r + np.sum(reg * (z - z0) ** 2), (n @ R.T, found)
 
-        r, J, cost = residual(z)
+        def jacobian(lin):
+            """``[K, free]`` at the state ``d`` was left in by the ``residual`` call that made
+            ``lin``: only accepted points need it, so rejected steps skip it."""
+            normals, found = lin
+            mujoco.mj_comPos(m, d)
+            for j, s in enumerate(sites):  # d sdf / dq = n^T J_tip
+                mujoco.mj_jacSite(m, d, site_jac[j], None, s)
+            rows = np.einsum("fi,fij->fj", normals, site_jac[:, :, :30])
+            return np.concatenate([rows, contact_rows(found)[:, :30]]) @ E
+
+        r, cost, lin = residual(z)
         if not want_contact.any() and not (r < 0).any():
             return qt
+        J = jacobian(lin)
         lam = 1e-4
+        prior = reg + 1e-3 * ~move  # the diagonal every step adds
+        diag = np.diag_indices(z.size)
         for _ in range(iters):  # Levenberg-Marquardt: accepted steps only
             J = J * move[None]
-            H = J.T @ J + np.diag(reg) + 1e-3 * np.diag(~move)
-            dz = -np.linalg.solve(H + lam * np.diag(np.diag(H)), J.T @ r + reg * (z - z0))
+            H = J.T @ J
+            H[diag] += prior
+            H[diag] *= 1.0 + lam
+            dz = -np.linalg.solve(H, J.T @ r + reg * (z - z0))
             z_new = np.clip(z + np.where(move, dz, 0.0), lower, upper)
-            r_new, J_new, cost_new = residual(z_new)
+            r_new, cost_new, lin = residual(z_new)
             if cost_new < cost:
                 # or every residual is within 0.1 mm of its target (a contact's: of its bound,
                 # which has the tolerance): the rest of the budget only trades the
@@ -767,7 +791,9 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 # stopped the clearing's solves (5 mug demos: 669 of 899 ran all 20
                 # iterations, ending with a median largest residual of 0.07 mm)
                 converged = cost - cost_new <= 1e-3 * cost or np.abs(r_new).max() < 1e-4
-                z, r, J, cost, lam = z_new, r_new, J_new, cost_new, lam * 0.3
+                z, r, cost, lam = z_new, r_new, cost_new, lam * 0.3
+                if not converged:
+                    J = jacobian(lin)
             else:
                 lam *= 10.0
                 converged = lam > 1e4  # even a short gradient step no longer descends
@@ -881,7 +907,7 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
             tau = np.zeros(m.nv)
             if gc.grip_force > 0:
                 pose_R = d.xmat[obj].reshape(3, 3)
-                tips = np.stack([d.site_xpos[s] for s in sites])
+                tips = d.site_xpos[sites]
                 _, n = _sdf_and_normal((tips - d.xpos[obj]) @ pose_R, prims)
                 on = np.flatnonzero(contacts[i])
                 inward = -(n[on] @ pose_R.T)  # [K, 3] world frame
