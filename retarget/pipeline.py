@@ -190,7 +190,8 @@ def estimate_actions(
       q: ``[B, T, nq]`` robot joints in the robot's ``q`` order (``retarget_batch`` output).
       fps: video frame rate of ``q`` (Hz).
       mask: optional ``[B, T]`` valid frames; samples after a sequence's last valid frame are
-        marked invalid in ``info.mask`` (invalid frames inside hold the previous value).
+        marked invalid in ``info.mask``, and the spline is fitted with the frames there
+        holding the last valid one (invalid frames inside hold the previous value).
       base_qpos: optional ``[nq_model]`` for the non-robot joints (default: the model's qpos0).
       config: config (``default_config()`` if None).
 
@@ -208,6 +209,13 @@ def estimate_actions(
     m = np.ones((B, T), np.float32) if mask is None else np.asarray(mask, np.float32)
     if m.shape != (B, T):
         raise ValueError(f"mask must be [B, T] = {(B, T)}, got {m.shape}")
+    last_frame = T - 1 - np.argmax(m[:, ::-1] > 0, axis=1)
+    # the padding after a sequence's end (whatever the batch's longest one needed) would enter
+    # the global fit as a step, and the spline rings before a step, inside the valid samples
+    # (large clamp, 20 demos: a finger swung 0.1 rad between constant frames and pushed 6 mm
+    # into the object in the last valid samples, against a padding that opened the hand)
+    pad = (np.arange(T)[None, :] > last_frame[:, None])[..., None]
+    q = jnp.where(pad, q[np.arange(B), last_frame][:, None], q)
     dt = float(config.actions.control_dt)
     t, pos, vel, acc = _resample_batch(q, float(fps), dt)
     M = t.shape[0]
@@ -226,7 +234,7 @@ def estimate_actions(
     qfrc = act.joint_forces(mx, flat(qpos), flat(qvel), flat(qacc), config.actions.force_terms)
     ctrl = act.forces_to_ctrl(amap, qfrc, flat(qpos), flat(qvel)).reshape(B, M, -1)
     actions, clipped = act.normalize(amap, ctrl)
-    last = (T - 1 - np.argmax(m[:, ::-1] > 0, axis=1)).astype(np.float32) / fps
+    last = last_frame.astype(np.float32) / fps
     valid = jnp.asarray(np.asarray(t)[None, :] <= last[:, None] + 1e-6)
     clipped = clipped & valid[..., None]
     count = jnp.sum(clipped)

@@ -136,6 +136,21 @@ def test_estimate_actions_masks_and_validates(model):
         estimate_actions(model, q, 25.0)
 
 
+def test_padding_after_the_end_does_not_reach_the_valid_samples(model):
+    """A batch pads shorter sequences; whatever the padding holds, the valid samples are those
+    of the sequence held at its last frame (a step into the padding made the fit ring)."""
+    q = np.asarray(_smooth_demo(model, frames=30))
+    mask = np.ones((1, 30))  # the shapes of the test above: no new compilation
+    mask[0, 20:] = 0.0
+    held = np.concatenate([q[:20], np.repeat(q[19:20], 10, 0)])
+    step = q.copy()
+    step[20:, 6:] = np.asarray(model.jnt_range[6:30, 0])  # the hand jumps to its lower limits
+    _, want, _, _, info = estimate_actions(model, held[None], 25.0, mask=mask)
+    _, got, _, _, _ = estimate_actions(model, step[None], 25.0, mask=mask)
+    valid = np.asarray(info.mask[0])
+    np.testing.assert_allclose(np.asarray(got)[0, valid, :30], np.asarray(want)[0, valid, :30], atol=1e-6)
+
+
 def test_actuator_map_rejects_what_it_cannot_invert():
     xml = """<mujoco><worldbody><body><joint name="j" type="hinge"/><geom size="0.1"/></body></worldbody>
     <actuator><motor joint="j"/></actuator></mujoco>"""
