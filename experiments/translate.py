@@ -803,6 +803,45 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 break
         return to_q(z)
 
+    # which finger (thumb..little, the fingertip order) each joint and each distal geom is of
+    finger_joint = np.array([("TH", "FF", "MF", "RF", "LF").index(j[:2]) if j[:2] in ("TH", "FF", "MF", "RF", "LF")
+                             else -1 for j in robot.joints])
+    tip_geom_finger = np.full(m.ngeom, -1)
+    for f, g in enumerate(fingertip_geoms(m)):
+        tip_geom_finger[g] = f
+    object_geom = m.geom_bodyid == object_body
+    joint_range = np.array([m.joint(j).range for j in robot.joints])
+
+    def tip_depth(qt, pose):
+        """``[5]`` how deep (m, >= 0) each fingertip's distal geoms are inside the object."""
+        _set_object(m, d, pose, object_joint)
+        d.qpos[:30] = qt
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        g1, g2 = d.contact.geom[:, 0], d.contact.geom[:, 1]
+        f = np.where(object_geom[g2], tip_geom_finger[g1], np.where(object_geom[g1], tip_geom_finger[g2], -1))
+        depth = np.zeros(5)
+        np.maximum.at(depth, f[f >= 0], -d.contact.dist[f >= 0])
+        return depth
+
+    def grasp(qt, pose, want_contact):
+        """The snapped grip of one frame. The solve is local: a finger retargeted curled
+        through the object can settle with its distal capsule inside, its site outside and a
+        joint at a limit (100 mustard-bottle demos: the little finger 7 mm inside in 4, the
+        mug's thumb 8-10 mm in 2). Such fingers are opened (their joints straightened) and the
+        solve rerun from there; the shallower grip is kept."""
+        grip = solve(qt, pose, want_contact, moving, gc.grasp_iters)
+        depth = tip_depth(grip, pose)
+        deep = np.flatnonzero(depth > 2 * gc.penetration_tol)
+        if deep.size:
+            start = grip.copy()
+            opened = np.isin(finger_joint, deep)
+            start[opened] = np.clip(0.0, joint_range[opened, 0], joint_range[opened, 1])
+            alt = solve(project(start), pose, want_contact, moving, gc.grasp_iters)
+            if tip_depth(alt, pose).max() < depth.max():
+                grip = alt
+        return grip
+
     no_contact = np.zeros(5, bool)
     # the palm can only be cleared by moving the whole hand
     pre_vars = moving if gc.clear_hand else hand_vars
@@ -811,7 +850,7 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         full = np.flatnonzero(held[i] >= 1.0)
         if full.size:
             t = int(full[full.size // 2])
-            dq = solve(q[i, t], object_pose[i, t], contacts[i], moving, gc.grasp_iters) - q[i, t]
+            dq = grasp(q[i, t], object_pose[i, t], contacts[i]) - q[i, t]
             dq[3:8] = 0.0
             on = held[i] > 0
             out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))

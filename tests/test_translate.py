@@ -126,6 +126,36 @@ def test_clearing_parts_overlapping_fingers():
     assert deepest_self_contact(tr.snap_fingertips(m, qs, *args, off)[0, T // 2]) < -0.005
 
 
+def test_snap_reopens_a_finger_left_inside_the_object():
+    """A retargeted grip (synthetic mustard-bottle demo 70 of 100, seed 0, its middle held
+    frame) whose little finger is curled into the bottle: solved from there, its distal
+    capsule settled 7.7 mm inside; reopened and solved again it ends outside."""
+    import mujoco
+    from experiments import translate as tr
+
+    m = _env("mustard_bottle").mj_model
+    q = np.array([-0.13513, 0.07825, 0.32054, -0.06631, 0.53659, -0.23893, 0.01833, 0.10557, 0.436,
+                  0.94487, 1.37584, 1.571, -0.21647, 1.25783, 0.23125, 0.26405, -0.436, 0.80171,
+                  0.47077, 0.53754, 0.0, 0.08221, 1.571, 1.37584, 1.571, -0.27513, 1.13578,
+                  -0.19757, -0.524, -0.11618])
+    pose = np.array([[-0.47142, -0.88153, 0.02577, -0.08033], [0.87904, -0.46734, 0.09424, 0.05286],
+                     [-0.07103, 0.06708, 0.99522, 0.19188], [0.0, 0.0, 0.0, 1.0]])
+    contacts = np.array([[True, False, True, True, True]])  # thumb, middle, ring and little
+    prims = tr._collision_primitives(_env("mustard_bottle"), "mustard_bottle")
+    T = 3
+    out = tr.snap_fingertips(m, np.tile(q, (1, T, 1)), np.tile(pose, (1, T, 1, 1)), np.ones((1, T)),
+                             contacts, prims, tr.default_config())
+    d = mujoco.MjData(m)
+    d.qpos[:30] = out[0, 1]
+    tr._set_object(m, d, pose, "object_joint")
+    mujoco.mj_kinematics(m, d)
+    body = m.body("object").id
+    object_geoms = np.flatnonzero((m.geom_bodyid == body) & tr._collides(m))
+    deepest = -min(mujoco.mj_geomDistance(m, d, int(a), int(b), 0.05, None)
+                   for tips in tr.fingertip_geoms(m) for a in tips for b in object_geoms)
+    assert deepest < 0.002, deepest
+
+
 def test_tracked_actions_replay_the_tracked_motion():
     """The PI-tracked actions reproduce the tracked motion open loop and track better than
     inverse dynamics alone."""
