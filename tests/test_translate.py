@@ -60,11 +60,11 @@ def test_synthetic_demos_pass_the_gates(obj):
 # 0.034, sugar box 0.021, clamp 0.062 rad; arm error 0.84-1.00 cm), with margin. The fingertip
 # check measures the distal capsules against the object's collision geoms: hold frames passing
 # 1.0 on all five, deepest capsule 1.7-3.1 mm, so the translation's 5 mm gate is the bound here
-# on every object (BENCHMARKS.md has the 100-demo figures, where a few demos still exceed it).
+# on every object (BENCHMARKS.md has the 100-demo figures: deepest 1.4-3.6 mm).
 # Of these 3 demos the replays lift the mug, the can and the clamp once each, not the bottle or
 # the box. The contact-rich replays amplify float-level differences of the compiled code (a
 # clamp replay once lifted it by 1.9 cm on one of our CPUs and by just over 2 cm on another), so
-# the lift gate here is one lift in three; the 100-demo rates are 57-69 % on those objects.
+# the lift gate here is one lift in three; the 100-demo rates are 50-71 % on those objects.
 GATES = {
     "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.05,
                     "large_clamp": 0.10},
