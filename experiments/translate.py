@@ -828,8 +828,9 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         """The snapped grip of one frame. The solve is local: a finger retargeted curled
         through the object can settle with its distal capsule inside, its site outside and a
         joint at a limit (100 mustard-bottle demos: the little finger 7 mm inside in 4, the
-        mug's thumb 8-10 mm in 2). Such fingers are opened (their joints straightened) and the
-        solve rerun from there; the shallower grip is kept."""
+        mug's thumb 8-10 mm in 2). Such fingers are opened (their joints set to 0 within their
+        ranges: the fingers straight, the thumb at its neutral) and the solve rerun from
+        there; the shallower grip is kept."""
         grip = solve(qt, pose, want_contact, moving, gc.grasp_iters)
         depth = tip_depth(grip, pose)
         deep = np.flatnonzero(depth > 2 * gc.penetration_tol)
