@@ -471,10 +471,10 @@ def _reduced_hull(points: np.ndarray, max_vertices: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _sdf_geometry(prims: tuple[Primitive, ...]):
-    """Stacked frames of the unparked boxes and capsules: ``(box pos [B, 3], rot [B, 3, 3],
-    half size [B, 3], capsule pos [C, 3], axis [C, 3], radius [C], half length [C])``, then
-    the same folded for one matrix product per kind: ``(box rot [3, 3B], box pos in its own
-    frame [3B], capsule pos along its axis [C])``."""
+    """Stacked frames of the unparked boxes and capsules, folded for one matrix product per
+    kind: ``(box count B, box rot [3, 3B] (box b's in columns 3b..3b+2), box pos in its own
+    frame [3B], half size [B, 3], capsule pos [C, 3], axis [C, 3], pos along the axis [C],
+    radius [C], half length [C])``."""
     live = [p for p in prims if not p.parked]
     if not live:
         raise ValueError("every primitive is parked: the object has no collision surface")
@@ -490,21 +490,21 @@ def _sdf_geometry(prims: tuple[Primitive, ...]):
     brot = np.asarray([rot(p) for p in boxes], float).reshape(-1, 3, 3)
     cpos = np.asarray([p.pos for p in caps], float).reshape(-1, 3)
     caxis = np.asarray([rot(p)[:, 2] for p in caps], float).reshape(-1, 3)
-    return (bpos, brot, np.asarray([p.size for p in boxes], float).reshape(-1, 3), cpos, caxis,
-            np.asarray([p.size[0] for p in caps], float), np.asarray([p.size[1] for p in caps], float),
-            brot.transpose(1, 0, 2).reshape(3, -1), np.einsum("bi,bij->bj", bpos, brot).ravel(),
-            np.einsum("ci,ci->c", cpos, caxis))
+    return (len(boxes), brot.transpose(1, 0, 2).reshape(3, -1), np.einsum("bi,bij->bj", bpos, brot).ravel(),
+            np.asarray([p.size for p in boxes], float).reshape(-1, 3), cpos, caxis,
+            np.einsum("ci,ci->c", cpos, caxis), np.asarray([p.size[0] for p in caps], float),
+            np.asarray([p.size[1] for p in caps], float))
 
 
 def primitive_sdf(points: np.ndarray, prims: Sequence[Primitive]) -> np.ndarray:
     """Signed distance ``[N]`` of points ``[N, 3]`` to the union of primitives (parked skipped)."""
     # one matrix product per kind (the points in every box's frame, along every capsule's
     # axis): the grasp snap calls this ~10^4 times on 35 points, where per-op overhead rules
-    bpos, _, bsize, cpos, caxis, crad, chalf, brot_all, bpos_rot, cpos_axis = _sdf_geometry(tuple(prims))
+    nbox, brot, bpos_rot, bsize, cpos, caxis, cpos_axis, crad, chalf = _sdf_geometry(tuple(prims))
     points = np.asarray(points, float)
     d = np.full(points.shape[0], np.inf)
-    if len(bpos):  # box: distance in each box's frame
-        e = np.abs((points @ brot_all - bpos_rot).reshape(-1, len(bpos), 3)) - bsize
+    if nbox:  # box: distance in each box's frame
+        e = np.abs((points @ brot - bpos_rot).reshape(-1, nbox, 3)) - bsize
         d = np.minimum(d, (np.sqrt(np.square(np.maximum(e, 0.0)).sum(-1)) + np.minimum(e.max(-1), 0.0)).min(1))
     if len(cpos):  # capsule: distance to the axis segment minus the radius
         t = np.clip(points @ caxis.T - cpos_axis, -chalf, chalf)

@@ -803,9 +803,20 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 break
         return to_q(z)
 
-    # which finger (thumb..little, the fingertip order) each joint and each distal geom is of
-    finger_joint = np.array([("TH", "FF", "MF", "RF", "LF").index(j[:2]) if j[:2] in ("TH", "FF", "MF", "RF", "LF")
-                             else -1 for j in robot.joints])
+    # which finger (thumb..little, the fingertip order) each joint and each distal geom is of:
+    # a joint moves one finger when its body is on the chain of exactly one tip site (the arm
+    # and the wrist carry all five)
+    def chain(body):
+        out = set()
+        while body > 0:
+            out.add(int(body))
+            body = m.body_parentid[body]
+        return out
+
+    tip_chains = [chain(m.site_bodyid[s]) for s in sites]
+    finger_joint = np.array([
+        on[0] if len(on := [f for f, c in enumerate(tip_chains) if m.jnt_bodyid[m.joint(j).id] in c]) == 1 else -1
+        for j in robot.joints])
     tip_geom_finger = np.full(m.ngeom, -1)
     for f, g in enumerate(fingertip_geoms(m)):
         tip_geom_finger[g] = f
