@@ -52,6 +52,7 @@ import argparse
 import copy
 import dataclasses
 import functools
+import os
 import sys
 import time
 from pathlib import Path
@@ -132,6 +133,17 @@ class GraspConfig:
         pushes it over (0: they may touch, penetrating by at most ``penetration_tol``).
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
+      close_path: with ``snap``, a finger not in contact whose grip can only be reached
+        through the object stops where it first comes within ``clear_offset`` of it. Its
+        joints are moved on the straight path from their pose before the hold (or from open,
+        if that pose is inside) to the grip, with the rest of the hand at the grip. The
+        simulated finger is stopped by the object on that way, so a reference past it is only
+        tracking error, and the contact it makes pushes the object in the hand. A human
+        finger curled around a thin clamp handle, retargeted onto the longer robot finger,
+        passes through the handle (100 clamp demos: the little finger's joints up to 1.5 rad
+        short of their reference through the hold; finger RMSE 0.060 -> 0.051 rad).
+      snap_workers: processes the snap's demos are split over (0: one per CPU; the snap is
+        per-frame Levenberg-Marquardt in MuJoCo C and numpy, one core per process).
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
         squared fingertip distances).
       joint_weight: regularisation of the hand joints in the snap (per rad^2): how far the
@@ -165,6 +177,8 @@ class GraspConfig:
     clear_passes: int = 3
     approach_margin: float = 0.005
     grasp_iters: int = 100
+    close_path: bool = True
+    snap_workers: int = 0
     slide_weight: float = 0.1
     joint_weight: float = 1e-4
     grip_force: float = 10.0
@@ -626,6 +640,9 @@ def hold_arm(m, q_grip: np.ndarray, pose_grip: np.ndarray, poses: np.ndarray, q_
     return out
 
 
+_DEMOS_PER_SNAP_WORKER = 8  # fewer demos than this per worker: a process start costs more than it saves
+
+
 def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, contacts: np.ndarray,
                     prims, cfg, object_joint: str = "object_joint") -> np.ndarray:
     """Moves the robot fingertips in contact onto the held object's surface.
@@ -643,9 +660,31 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
     ``clear_offset`` and (``clear_hand``) penetrating hand geoms are pulled back frame by frame
     (smoothed over 5 frames, ``clear_passes`` passes).
 
+    The demos are independent, so they are split over ``grasp.snap_workers`` processes
+    (at least 8 demos each; otherwise in this process), each running :func:`_snap_demos`;
+    the result is the same as in one process.
+
     Returns:
       ``q [N, T, 30]`` (a new array), inside the joint and coupling limits.
     """
+    n = q.shape[0]
+    workers = min(cfg.grasp.snap_workers or os.cpu_count() or 1, n // _DEMOS_PER_SNAP_WORKER)
+    if workers <= 1:
+        return _snap_demos(m, q, object_pose, held, contacts, prims, cfg, object_joint)
+    import concurrent.futures
+    import multiprocessing
+
+    # spawned, not forked: the parent runs JAX's threads, which a fork would copy mid-flight
+    chunks = np.array_split(np.arange(n), workers)
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+        parts = ex.map(_snap_demos, *zip(*[(m, q[c], object_pose[c], held[c], contacts[c], prims, cfg, object_joint)
+                                            for c in chunks]))
+        return np.concatenate(list(parts))
+
+
+def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, contacts: np.ndarray,
+                prims, cfg, object_joint: str = "object_joint") -> np.ndarray:
+    """:func:`snap_fingertips` in this process."""
     import mujoco
     from envs import scene
     from retarget.kinematics import joint_space
@@ -803,8 +842,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
                 break
         return to_q(z)
 
-    # which finger (thumb..little, the fingertip order) each joint and each distal geom is of:
-    # a joint moves one finger when its body is on the chain of exactly one tip site (the arm
+    # which finger (thumb..little, the fingertip order) each body, joint and geom is of:
+    # a body is of one finger when it is on the chain of exactly one tip site (the arm
     # and the wrist carry all five)
     def chain(body):
         out = set()
@@ -814,28 +853,66 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         return out
 
     tip_chains = [chain(m.site_bodyid[s]) for s in sites]
-    finger_joint = np.array([
-        on[0] if len(on := [f for f, c in enumerate(tip_chains) if m.jnt_bodyid[m.joint(j).id] in c]) == 1 else -1
-        for j in robot.joints])
+    body_finger = np.array([on[0] if len(on := [f for f, c in enumerate(tip_chains) if b in c]) == 1 else -1
+                            for b in range(m.nbody)])
+    finger_joint = body_finger[[m.jnt_bodyid[m.joint(j).id] for j in robot.joints]]
+    geom_finger = body_finger[m.geom_bodyid]
     tip_geom_finger = np.full(m.ngeom, -1)
     for f, g in enumerate(fingertip_geoms(m)):
         tip_geom_finger[g] = f
     object_geom = m.geom_bodyid == object_body
     joint_range = np.array([m.joint(j).range for j in robot.joints])
 
-    def tip_depth(qt, pose):
-        """``[5]`` how deep (m, >= 0) each fingertip's distal geoms are inside the object."""
-        _set_object(m, d, pose, object_joint)
+    def depths(qt, part, model=m, floor=0.0):
+        """``[5]`` how deep (m) each finger's geoms are inside the object, where ``d`` has it;
+        ``part [ngeom]`` says which geoms are of which finger (-1: none). A finger without a
+        contact reads ``floor``; with ``m_approach`` a contact is within its margin, and a
+        negative depth is the distance."""
         d.qpos[:30] = qt
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
+        mujoco.mj_kinematics(model, d)
+        mujoco.mj_collision(model, d)
         g1, g2 = d.contact.geom[:, 0], d.contact.geom[:, 1]
-        f = np.where(object_geom[g2], tip_geom_finger[g1], np.where(object_geom[g1], tip_geom_finger[g2], -1))
-        depth = np.zeros(5)
+        f = np.where(object_geom[g2], part[g1], np.where(object_geom[g1], part[g2], -1))
+        depth = np.full(5, floor)
         np.maximum.at(depth, f[f >= 0], -d.contact.dist[f >= 0])
         return depth
 
-    def grasp(qt, pose, want_contact):
+    def tip_depth(qt, pose):
+        """``[5]`` how deep each fingertip's distal geoms are inside the object at ``pose``."""
+        _set_object(m, d, pose, object_joint)
+        return depths(qt, tip_geom_finger)
+
+    def close(grip, q_open, pose, want_contact):
+        """``grip`` with each finger not in contact stopped where it first comes within
+        ``clear_offset`` of the object on the way from ``q_open`` (see ``close_path``)."""
+        _set_object(m, d, pose, object_joint)
+        tol = gc.penetration_tol
+        for f in np.flatnonzero(~want_contact):
+            mine = finger_joint == f
+            path = grip.copy()
+            path[mine] = q_open[mine]
+            if depths(project(path), geom_finger)[f] > tol:  # already curled through: close from open
+                path[mine] = np.clip(0.0, joint_range[mine, 0], joint_range[mine, 1])
+            start = path[mine].copy()
+
+            def at(s):
+                path[mine] = start + s * (grip[mine] - start)
+                return project(path)
+
+            # ``m_approach`` reports the finger's geoms within its margin of the object
+            near = lambda qq: depths(qq, geom_finger, m_approach, -1.0)[f] > -gc.clear_offset
+            steps = np.linspace(0.0, 1.0, 17)[1:]
+            hit = next((k for k, s in enumerate(steps) if near(at(s))), None)
+            if hit is None:
+                continue
+            lo, hi = (steps[hit - 1] if hit else 0.0), steps[hit]
+            for _ in range(6):  # bisection to about 1/1000 of the path
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if not near(at(mid)) else (lo, mid)
+            grip = at(lo)
+        return grip
+
+    def grasp(qt, pose, want_contact, q_open=None):
         """The snapped grip of one frame. The solve is local: a finger retargeted curled
         through the object can settle with its distal capsule inside, its site outside and a
         joint at a limit (100 mustard-bottle demos: the little finger 7 mm inside in 4, the
@@ -852,6 +929,8 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
             alt = solve(project(start), pose, want_contact, moving, gc.grasp_iters)
             if tip_depth(alt, pose).max() < depth.max():
                 grip = alt
+        if gc.close_path and q_open is not None:
+            grip = close(grip, q_open, pose, want_contact)
         return grip
 
     no_contact = np.zeros(5, bool)
@@ -862,7 +941,10 @@ def snap_fingertips(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray,
         full = np.flatnonzero(held[i] >= 1.0)
         if full.size:
             t = int(full[full.size // 2])
-            dq = grasp(q[i, t], object_pose[i, t], contacts[i]) - q[i, t]
+            # the hand's pose before the hold (its ramp excluded): where the fingers close from
+            free = np.flatnonzero(held[i, :full[0]] <= 0)
+            q_open = q[i, free[-1]] if free.size else None
+            dq = grasp(q[i, t], object_pose[i, t], contacts[i], q_open) - q[i, t]
             dq[3:8] = 0.0
             on = held[i] > 0
             out[i, on] = np.asarray(project(out[i, on] + held[i, on, None] * dq[None]))

@@ -158,6 +158,88 @@ def test_snap_reopens_a_finger_left_inside_the_object():
     assert deepest < 0.002, deepest
 
 
+def _clamp_closing_case():
+    """A large-clamp grip (synthetic demo 6 of 20, seed 0): its last frame before the hold,
+    then its middle held frame three times: ``(env, q [1, 4, 30], poses [1, 4, 4, 4], held,
+    contacts, prims)``; the little finger is not in contact."""
+    from experiments import translate as tr
+
+    env = _env("large_clamp")
+    q_open = [0.19157, 0.05429, 0.20846, 0.43991, -0.20956, 0.30586, -0.06887, -0.34717, 0.1092,
+              0.81357, 0.04604, 0.05257, -0.10487, 0.38713, 0.2093, 0.23898, -0.21116, 0.0, 0.36558,
+              0.41743, 0.0, -0.39606, 0.86166, 1.025, 1.17039, -0.39579, 0.67818, -0.17481, 0.03188, 0.0]
+    q_grip = [0.20689, 0.18401, 0.13642, 0.33593, -0.30743, 0.1105, -0.0713, -0.16915, 0.3921,
+              0.16896, 0.36728, 0.41938, 0.29303, 0.14483, 0.36178, 0.41309, -0.10778, 0.31586, 0.0,
+              0.0, 0.0, 0.436, 1.571, 1.37584, 1.571, -0.89961, 0.50022, -0.262, -0.42135, -0.02987]
+    pose_open = np.array([[-1.0, 0.00274, 0.0, -0.06763], [-0.00274, -1.0, 0.0, -0.01124],
+                          [0.0, 0.0, 1.0, 0.0144], [0.0, 0.0, 0.0, 1.0]])
+    pose_grip = np.array([[-0.99978, -0.01112, 0.01776, -0.04984], [0.01116, -0.99994, 0.00191, -0.09051],
+                          [0.01774, 0.0021, 0.99984, 0.18355], [0.0, 0.0, 0.0, 1.0]])
+    q = np.array([q_open, q_grip, q_grip, q_grip])[None]
+    poses = np.stack([pose_open, pose_grip, pose_grip, pose_grip])[None]
+    return (env, q, poses, np.array([[0.0, 1.0, 1.0, 1.0]]), np.array([[True, True, True, True, False]]),
+            tr._collision_primitives(env, "large_clamp"))
+
+
+def test_snap_stops_a_finger_not_in_contact_at_the_object():
+    """In :func:`_clamp_closing_case` the little finger is retargeted curled around the clamp.
+    Its pose before the hold is 5 mm inside the clamp at the grip, so it closes from open,
+    and on the way passes 15 mm through the clamp. With ``close_path`` it stops short of the
+    clamp, so the way there is clear."""
+    import dataclasses
+
+    import mujoco
+    from experiments import translate as tr
+    from retarget.robots import get_robot
+
+    env, q, poses, held, contacts, prims = _clamp_closing_case()
+    m = env.mj_model
+    joints = get_robot("adroit").joints
+    little = np.array([j.startswith("LF") for j in joints])
+    lf_geoms = np.isin(m.geom_bodyid, [m.body(b).id for b in ("lfmetacarpal", "lfproximal", "lfmiddle", "lfdistal")])
+    object_geoms = m.geom_bodyid == m.body("object").id
+    d = mujoco.MjData(m)
+
+    def depth(qq):
+        d.qpos[:30] = qq
+        tr._set_object(m, d, poses[0, 1], "object_joint")
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        g1, g2 = d.contact.geom[:, 0], d.contact.geom[:, 1]
+        on = (lf_geoms[g1] & object_geoms[g2]) | (lf_geoms[g2] & object_geoms[g1])
+        return float(-d.contact.dist[on].min()) if on.any() else 0.0
+
+    def deepest_on_the_way(cfg):
+        grip = tr.snap_fingertips(m, q, poses, held, contacts, prims, cfg)[0, 2]
+        assert depth(np.where(little, q[0, 0], grip)) > 0.004
+        start = np.where(little, np.clip(0.0, *np.array([m.joint(j).range for j in joints]).T), grip)
+        return max(depth(start + s * (grip - start)) for s in np.linspace(0.0, 1.0, 41))
+
+    cfg = tr.default_config()
+    assert deepest_on_the_way(cfg) == 0.0  # it stops short of the clamp
+    off = dataclasses.replace(cfg, grasp=dataclasses.replace(cfg.grasp, close_path=False))
+    assert deepest_on_the_way(off) > 0.01
+
+
+def test_snap_in_worker_processes_equals_one_process():
+    """16 demos (:func:`_clamp_closing_case`, each with a different object shift) snapped in 2
+    spawned processes give exactly what one process gives."""
+    import dataclasses
+
+    from experiments import translate as tr
+
+    env, q, poses, held, contacts, prims = _clamp_closing_case()
+    n = 16
+    q, poses, held, contacts = (np.repeat(x, n, 0) for x in (q, poses, held, contacts))
+    poses[:, :, 0, 3] += np.linspace(-0.01, 0.01, n)[:, None]
+    cfg = tr.default_config()
+    run = lambda w: tr.snap_fingertips(env.mj_model, q, poses, held, contacts, prims, dataclasses.replace(
+        cfg, grasp=dataclasses.replace(cfg.grasp, snap_workers=w)))
+    one = run(1)
+    assert np.abs(np.diff(one[:, 2], axis=0)).max() > 1e-4  # the demos differ
+    np.testing.assert_array_equal(run(2), one)
+
+
 def test_tracked_actions_replay_the_tracked_motion():
     """The PI-tracked actions reproduce the tracked motion open loop and track better than
     inverse dynamics alone."""
