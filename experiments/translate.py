@@ -899,12 +899,14 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
                 path[mine] = start + s * (grip[mine] - start)
                 return project(path)
 
-            # ``m_approach`` reports the finger's geoms within its margin of the object
-            near = lambda qq: depths(qq, geom_finger, m_approach, -1.0)[f] > -gc.clear_offset
             steps = np.linspace(0.0, 1.0, 17)[1:]
-            hit = next((k for k, s in enumerate(steps) if near(at(s))), None)
-            if hit is None:
-                continue
+            if not any(depths(at(s), geom_finger)[f] > tol for s in steps):
+                continue  # the way is clear: the simulated finger gets there too
+            # ``m_approach`` reports the finger's geoms within its margin of the object (so a
+            # clearance beyond ``approach_margin`` cannot be seen)
+            clearance = min(gc.clear_offset, gc.approach_margin)
+            near = lambda qq: depths(qq, geom_finger, m_approach, -1.0)[f] > -clearance
+            hit = next(k for k, s in enumerate(steps) if near(at(s)))
             lo, hi = (steps[hit - 1] if hit else 0.0), steps[hit]
             for _ in range(6):  # bisection to about 1/1000 of the path
                 mid = 0.5 * (lo + hi)
