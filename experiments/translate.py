@@ -883,8 +883,8 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
         return depths(qt, tip_geom_finger)
 
     def close(grip, q_open, pose, want_contact):
-        """``grip`` with each finger not in contact stopped where it first comes within
-        ``clear_offset`` of the object on the way from ``q_open`` (see ``close_path``)."""
+        """``grip`` with each finger not in contact whose way from ``q_open`` enters the object
+        stopped where it first comes within ``clear_offset`` of it (see ``close_path``)."""
         _set_object(m, d, pose, object_joint)
         tol = gc.penetration_tol
         for f in np.flatnonzero(~want_contact):
