@@ -143,7 +143,9 @@ class GraspConfig:
         passes through the handle (100 clamp demos: the little finger's joints up to 1.5 rad
         short of their reference through the hold; finger RMSE 0.060 -> 0.051 rad).
       snap_workers: processes the snap's demos are split over (0: one per CPU; the snap is
-        per-frame Levenberg-Marquardt in MuJoCo C and numpy, one core per process).
+        per-frame Levenberg-Marquardt in MuJoCo C and numpy, one core per process). They are
+        spawned, so a script that translates 16 or more demos needs the usual
+        ``if __name__ == "__main__":`` guard; 1 keeps the snap in the calling process.
       slide_weight: regularisation of the hand translation in the snap (per m^2, against the
         squared fingertip distances).
       joint_weight: regularisation of the hand joints in the snap (per rad^2): how far the
