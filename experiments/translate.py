@@ -130,7 +130,11 @@ class GraspConfig:
         other than the fingertips keep this distance (m) from everything that is not the hand
         (the resting object, the table, a static mug): the replayed arm tracks its reference
         to about 8 mm, and a palm that reaches a standing box before the fingers have closed
-        pushes it over (0: they may touch, penetrating by at most ``penetration_tol``).
+        pushes it over (0: they may touch, penetrating by at most ``penetration_tol``). 8 mm,
+        that tracking error, against 5 mm (100 demos per object): finger RMSE clamp 0.051 ->
+        0.044 rad (a thumb phalanx of the replayed hand caught on the resting clamp and held
+        the thumb 0.3-0.8 rad off its grip), can 0.048 -> 0.040, mug 0.042 -> 0.038; replay
+        lift mug 71 -> 67 %, can 61 -> 57 %, clamp 51 -> 55 %; 10 mm: clamp 0.050.
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
       close_path: with ``snap``, a finger not in contact whose grip can only be reached
@@ -177,7 +181,7 @@ class GraspConfig:
     clear_self: bool = True
     snap_iters: int = 20
     clear_passes: int = 3
-    approach_margin: float = 0.005
+    approach_margin: float = 0.008
     grasp_iters: int = 100
     close_path: bool = True
     snap_workers: int = 0
