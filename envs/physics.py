@@ -35,6 +35,18 @@ _HOST_STACK_BYTES = 64 << 20
 _host_executor = None
 _host_executor_lock = threading.Lock()
 _ROLLOUT_POOLS: dict = {}
+_FORWARD_POOLS: dict = {}
+
+
+def _forward_pool(nthread: int):
+    """A thread pool of ``nthread`` workers for batched ``mj_forward`` (one per process and size)."""
+    pool = _FORWARD_POOLS.get(nthread)
+    if pool is None:
+        import concurrent.futures
+
+        pool = _FORWARD_POOLS[nthread] = concurrent.futures.ThreadPoolExecutor(
+            nthread, thread_name_prefix="mujoco-forward")
+    return pool
 
 
 def _on_host_thread(fn, *args):
@@ -257,15 +269,27 @@ class NativeBackend:
         mq = np.broadcast_to(mocap_quat, batch_shape + (m.nmocap, 4)).reshape(n, m.nmocap, 4)
         out = np.zeros((qpos_f.shape[0], m.nsensordata), dtype)
         models = self._models_for(np.broadcast_to(variant, batch_shape))
-        data = self._datas()[0]
-        for i in range(qpos_f.shape[0]):
-            mi = models if isinstance(models, mujoco.MjModel) else models[i]
-            data.qpos[:] = qpos_f[i]
-            data.qvel[:] = qvel_f[i]
-            data.mocap_pos[:] = mp[i]
-            data.mocap_quat[:] = mq[i]
-            mujoco.mj_forward(mi, data)
-            out[i] = data.sensordata
+
+        def run(data, rows):
+            for i in rows:
+                mi = models if isinstance(models, mujoco.MjModel) else models[i]
+                data.qpos[:] = qpos_f[i]
+                data.qvel[:] = qvel_f[i]
+                data.mocap_pos[:] = mp[i]
+                data.mocap_quat[:] = mq[i]
+                data.qacc_warmstart[:] = 0.0  # each state's sensors its own, whatever ran before
+                mujoco.mj_forward(mi, data)
+                out[i] = data.sensordata
+
+        if n == 0:
+            return out.reshape(batch_shape + (m.nsensordata,))
+        # mj_forward releases the GIL, so chunks run in parallel: the sensors of 33 translated
+        # demos x 400 states took 3.5 s against 4.5 s in one loop (2 cores, beside a training run)
+        chunks = [c for c in np.array_split(np.arange(n), min(self.nthread, max(n // 256, 1))) if c.size]
+        if len(chunks) == 1:
+            run(self._datas()[0], chunks[0])
+        else:
+            list(_forward_pool(len(chunks)).map(run, self._datas()[:len(chunks)], chunks))
         return out.reshape(batch_shape + (m.nsensordata,))
 
     # ----- traced side -----------------------------------------------------------------

@@ -193,6 +193,33 @@ def test_object_mass_and_frame_in_the_scene():
         assert abs(m.body_mass[body] - info.mass_at_08) / info.mass_at_08 < 0.05
 
 
+def test_native_batched_forward_is_per_state_mujoco():
+    """The batched sensor pass (split over threads) gives each state MuJoCo C's own sensors,
+    whatever its batch, its position in it, or the thread count."""
+    import mujoco
+
+    env = envs.make("relocate-tomato_soup_can")
+    step = jax.jit(jax.vmap(env.step))
+    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), 600))
+    for a in random_actions(jax.random.PRNGKey(2), 15, 600):  # varied states, some in contact
+        s = step(s, a + PUSH)
+    p = s.physics
+    backend = env.unwrapped.backend
+    m = backend.model
+    args = [np.asarray(x) for x in (p.qpos, p.qvel, p.mocap_pos, p.mocap_quat, p.variant)]
+    batched = backend._host_forward(np.float64, *args)
+    d = mujoco.MjData(m)
+    for i in (0, 299, 300, 599):
+        d.qpos[:], d.qvel[:] = args[0][i], args[1][i]
+        d.mocap_pos[:], d.mocap_quat[:] = args[2][i], args[3][i]
+        mujoco.mj_forward(m, d)
+        np.testing.assert_array_equal(batched[i], d.sensordata)
+    flipped = backend._host_forward(np.float64, *(x[::-1] for x in args))
+    np.testing.assert_array_equal(flipped[::-1], batched)
+    one = type(backend)(m, backend.substeps, nthread=1)
+    np.testing.assert_array_equal(one._host_forward(np.float64, *args), batched)
+
+
 def test_native_contact_sensor_sees_a_grasp_free_push():
     """Pushing the arm down onto the object must register hand-object contact."""
     env = envs.make("relocate-tomato_soup_can")
