@@ -284,7 +284,7 @@ class NativeBackend:
         if n == 0:
             return out.reshape(batch_shape + (m.nsensordata,))
         # mj_forward releases the GIL, so chunks run in parallel: the sensors of 33 translated
-        # demos x 400 states took 3.5 s against 4.5 s in one loop (2 cores, beside a training run)
+        # demos x 400 states took 1.9-2.4 s against 3.5-4.1 s in one loop (2 idle cores)
         chunks = [c for c in np.array_split(np.arange(n), min(self.nthread, max(n // 256, 1))) if c.size]
         if len(chunks) == 1:
             run(self._datas()[0], chunks[0])
