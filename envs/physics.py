@@ -39,13 +39,23 @@ _FORWARD_POOLS: dict = {}
 
 
 def _forward_pool(nthread: int):
-    """A thread pool of ``nthread`` workers for batched ``mj_forward`` (one per process and size)."""
+    """A thread pool of ``nthread`` workers for batched ``mj_forward`` (one per process and size).
+
+    Its threads get the host thread's large stack (see :func:`_on_host_thread`): all of them
+    are started while that size is set.
+    """
     pool = _FORWARD_POOLS.get(nthread)
     if pool is None:
         import concurrent.futures
 
-        pool = _FORWARD_POOLS[nthread] = concurrent.futures.ThreadPoolExecutor(
-            nthread, thread_name_prefix="mujoco-forward")
+        old = threading.stack_size(_HOST_STACK_BYTES)
+        try:
+            pool = concurrent.futures.ThreadPoolExecutor(nthread, thread_name_prefix="mujoco-forward")
+            started = threading.Barrier(nthread)
+            list(pool.map(lambda _: started.wait(), range(nthread)))  # one task per thread
+        finally:
+            threading.stack_size(old)
+        _FORWARD_POOLS[nthread] = pool
     return pool
 
 
