@@ -38,24 +38,32 @@ _ROLLOUT_POOLS: dict = {}
 _FORWARD_POOLS: dict = {}
 
 
-def _forward_pool(nthread: int):
-    """A thread pool of ``nthread`` workers for batched ``mj_forward`` (one per process and size).
+def _large_stack_executor(nthread: int, prefix: str):
+    """A thread pool of ``nthread`` workers, each with a ``_HOST_STACK_BYTES`` stack.
 
-    Its threads get the host thread's large stack (see :func:`_on_host_thread`): all of them
-    are started while that size is set.
+    ``threading.stack_size`` applies to threads started while it is set, so every worker is
+    started (one task each, held at a barrier) before the size is restored.
+    """
+    import concurrent.futures
+
+    old = threading.stack_size(_HOST_STACK_BYTES)
+    try:
+        pool = concurrent.futures.ThreadPoolExecutor(nthread, thread_name_prefix=prefix)
+        started = threading.Barrier(nthread)
+        list(pool.map(lambda _: started.wait(), range(nthread)))
+    finally:
+        threading.stack_size(old)
+    return pool
+
+
+def _forward_pool(nthread: int):
+    """The thread pool of ``nthread`` workers for batched ``mj_forward`` (one per process and size).
+
+    Its threads get the host thread's large stack (see :func:`_on_host_thread`).
     """
     pool = _FORWARD_POOLS.get(nthread)
     if pool is None:
-        import concurrent.futures
-
-        old = threading.stack_size(_HOST_STACK_BYTES)
-        try:
-            pool = concurrent.futures.ThreadPoolExecutor(nthread, thread_name_prefix="mujoco-forward")
-            started = threading.Barrier(nthread)
-            list(pool.map(lambda _: started.wait(), range(nthread)))  # one task per thread
-        finally:
-            threading.stack_size(old)
-        _FORWARD_POOLS[nthread] = pool
+        pool = _FORWARD_POOLS[nthread] = _large_stack_executor(nthread, "mujoco-forward")
     return pool
 
 
@@ -69,15 +77,7 @@ def _on_host_thread(fn, *args):
     if _host_executor is None:
         with _host_executor_lock:
             if _host_executor is None:
-                import concurrent.futures
-
-                old = threading.stack_size(_HOST_STACK_BYTES)
-                try:
-                    ex = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="mujoco-host")
-                    ex.submit(lambda: None).result()  # start the thread while the size is set
-                finally:
-                    threading.stack_size(old)
-                _host_executor = ex
+                _host_executor = _large_stack_executor(1, "mujoco-host")
     return _host_executor.submit(fn, *args).result()
 
 
@@ -291,13 +291,12 @@ class NativeBackend:
                 mujoco.mj_forward(mi, data)
                 out[i] = data.sensordata
 
-        if n == 0:
-            return out.reshape(batch_shape + (m.nsensordata,))
         # mj_forward releases the GIL, so chunks run in parallel: the sensors of 33 translated
         # demos x 400 states took 1.9-2.4 s against 3.5-4.1 s in one loop (2 idle cores)
         chunks = [c for c in np.array_split(np.arange(n), min(self.nthread, max(n // 256, 1))) if c.size]
-        if len(chunks) == 1:
-            run(self._datas()[0], chunks[0])
+        if len(chunks) <= 1:  # an empty batch has no chunk
+            for rows in chunks:
+                run(self._datas()[0], rows)
         else:
             list(_forward_pool(len(chunks)).map(run, self._datas()[:len(chunks)], chunks))
         return out.reshape(batch_shape + (m.nsensordata,))

@@ -218,6 +218,8 @@ def test_native_batched_forward_is_per_state_mujoco():
     np.testing.assert_array_equal(flipped[::-1], batched)
     one = type(backend)(m, backend.substeps, nthread=1)
     np.testing.assert_array_equal(one._host_forward(np.float64, *args), batched)
+    empty = backend._host_forward(np.float64, *(x[:0] for x in args))
+    assert empty.shape == (0, m.nsensordata)
 
 
 def test_native_contact_sensor_sees_a_grasp_free_push():
