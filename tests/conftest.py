@@ -1,4 +1,5 @@
-"""Shared test set-up: JAX on CPU, headless GL, an opt-in compilation cache, ../shared."""
+"""Shared test set-up: JAX on CPU, headless GL, a compilation cache shared by the suite's processes,
+../shared."""
 
 import os
 from pathlib import Path
@@ -13,13 +14,36 @@ import jax  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 
-# MJX compiles take 25-60 s on a 2-core CPU: DEXMV_JAX_CACHE=1 keeps compiled programs in
-# .cache/jax for faster reruns. Off by default: writing that cache aborted the process once
-# (inside jax's put_executable_and_time), and a fresh CI clone gains little from it.
-if os.environ.get("DEXMV_JAX_CACHE") == "1":
-    jax.config.update("jax_compilation_cache_dir", str(ROOT / ".cache" / "jax"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+# MJX compiles take 25-60 s on a 2-core CPU. tests/run.py gives every test file's process (and
+# the notebook's kernel) one compilation cache directory through JAX_COMPILATION_CACHE_DIR, so a
+# program one file compiled (the retargeting solve, the demo generator, the MJX inverse dynamics) loads
+# in the next instead of compiling again. Programs that call the native physics back through
+# jax.pure_callback are not cached: jax keeps no entries with host callbacks.
+_CACHE_DIR = jax.config.jax_compilation_cache_dir
 
+_COMPILE = {"compile_s": 0.0, "trace_s": 0.0, "saved_s": 0.0, "hits": 0}
+
+
+def _on_duration(event: str, secs: float, **_) -> None:
+    if event == "/jax/core/compile/backend_compile_duration":
+        _COMPILE["compile_s"] += secs
+    elif event == "/jax/core/compile/jaxpr_trace_duration":
+        _COMPILE["trace_s"] += secs
+    elif event == "/jax/compilation_cache/compile_time_saved_sec":
+        _COMPILE["saved_s"] += secs
+        _COMPILE["hits"] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """One line on where the time went: compiling (a cache hit counts its load) and tracing."""
+    c = _COMPILE
+    line = f"jax: backend compile {c['compile_s']:.1f} s, tracing {c['trace_s']:.1f} s"
+    if _CACHE_DIR:
+        line += f"; compilation cache: {c['hits']} programs loaded, {c['saved_s']:.1f} s of compiling saved"
+    terminalreporter.write_line(line)
 
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
