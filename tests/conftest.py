@@ -16,9 +16,9 @@ SHARED = ROOT.parent / "shared"
 
 # MJX compiles take 25-60 s on a 2-core CPU. tests/run.py gives every test file's process (and
 # the notebook's kernel) one compilation cache directory through JAX_COMPILATION_CACHE_DIR, so a
-# program one file compiled (the retargeting solve, the demo generator, the MJX inverse dynamics) loads
-# in the next instead of compiling again. Programs that call the native physics back through
-# jax.pure_callback are not cached: jax keeps no entries with host callbacks.
+# program one file compiled (the retargeting solve, the demo generator, the MJX inverse
+# dynamics) loads in the next instead of compiling again. Programs that call the native physics
+# back through jax.pure_callback are not cached: jax keeps no entries with host callbacks.
 _CACHE_DIR = jax.config.jax_compilation_cache_dir
 
 _COMPILE = {"compile_s": 0.0, "trace_s": 0.0, "saved_s": 0.0, "hits": 0}
@@ -44,6 +44,7 @@ def pytest_terminal_summary(terminalreporter):
     if _CACHE_DIR:
         line += f"; compilation cache: {c['hits']} programs loaded, {c['saved_s']:.1f} s of compiling saved"
     terminalreporter.write_line(line)
+
 
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
