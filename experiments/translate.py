@@ -1147,7 +1147,7 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
       docstring.
     """
     import envs
-    from retarget import pipeline, tracking
+    from retarget import pipeline
 
     rules, obj = task_rules(task, obj)
     env = env if env is not None else envs.make(rules.env_name(task, obj))
@@ -1217,10 +1217,8 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         qvel[i, :, obj_dof + 3:obj_dof + 6] = 0.0
     qpos = _start_extra_bodies(env, qpos, obj_adr)
     held100 = np.stack([np.interp(times * demos.fps, np.arange(held.shape[1]), h) for h in held])
-    grip = np.zeros_like(ctrl)
     if gc.grip_force > 0 or gc.carry_weight:
-        grip = contact_ctrl(m, qpos, held100, contacts, prims, gc, rules.object_body)
-        ctrl = ctrl + grip
+        ctrl = ctrl + contact_ctrl(m, qpos, held100, contacts, prims, gc, rules.object_body)
         actions, clip_fraction = _normalize(m, ctrl, valid)
     # horizon rule
     H = env.horizon
@@ -1228,7 +1226,6 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     out_q = np.zeros((N, H, m.nq), np.float32)
     out_v = np.zeros((N, H, m.nv), np.float32)
     out_a = np.zeros((N, H, actions.shape[-1]), np.float32)
-    out_grip = np.zeros((N, H, actions.shape[-1]), np.float32)  # the fingers' part of it: the grip
     out_held = np.zeros((N, H), np.float32)
     out_mask = np.zeros((N, H), np.float32)
     for i in range(N):
@@ -1238,16 +1235,15 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         n = stop - start
         out_q[i, :n], out_v[i, :n], out_a[i, :n] = qpos[i, start:stop], qvel[i, start:stop], actions[i, start:stop]
         out_held[i, :n] = held100[i, start:stop]
-        out_grip[i, :n, tracking.N_ARM:] = grip[i, start:stop, tracking.N_ARM:]
         out_mask[i, :n] = 1.0
         if n < H:  # pad by holding the last state (masked out)
             out_q[i, n:], out_v[i, n:], out_a[i, n:] = out_q[i, n - 1], 0.0, out_a[i, n - 1]
     dt = float(times[1] - times[0])
+    from retarget import tracking
 
     mocap = targets[:, None, :].astype(np.float32)
     if cfg.track is not None and cfg.track.enabled:
-        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt=dt,
-                                                     grip=out_grip)
+        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt=dt)
         clip_fraction = tinfo["clipped_action_fraction"]
         out_q = _simulated_extra_bodies(env, out_q, sim_q, obj_adr)
     elif cfg.states == "replay":

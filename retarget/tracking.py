@@ -39,9 +39,6 @@ class TrackConfig:
       hand_kp, hand_ki: gains of the 22 finger joints.
       integral_limit: bound of each joint's integral term (control units): keeps a joint
         that cannot follow (a finger stopped by the object) from winding up.
-      grip_scale: where the actions carry a grip (``track_actions``' ``grip``), the part of a
-        joint's correction that opposes its grip offset is scaled by this (1: corrected like
-        any error).
     """
 
     enabled: bool = True
@@ -50,11 +47,9 @@ class TrackConfig:
     hand_kp: float = 4.0
     hand_ki: float = 10.0
     integral_limit: float = 1.0
-    grip_scale: float = 1.0
 
     def __post_init__(self):
-        if min(self.arm_kp, self.arm_ki, self.hand_kp, self.hand_ki, self.integral_limit,
-               self.grip_scale) < 0:
+        if min(self.arm_kp, self.arm_ki, self.hand_kp, self.hand_ki, self.integral_limit) < 0:
             raise ValueError(f"tracking gains and integral_limit must be >= 0, got {self}")
 
 
@@ -69,7 +64,7 @@ def _gains(cfg: TrackConfig, nu: int) -> tuple[np.ndarray, np.ndarray]:
 
 def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: np.ndarray,
                   mocap_pos: np.ndarray, cfg: TrackConfig = TrackConfig(), *,
-                  dt: float = 0.01, grip: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                  dt: float = 0.01) -> tuple[np.ndarray, np.ndarray, dict]:
     """Replays the demos under PI tracking and returns the actions it applied.
 
     Args:
@@ -82,10 +77,6 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
       mocap_pos: ``[N, nmocap, 3]`` the episode's mocap bodies (relocate: the target).
       cfg: gains.
       dt: control period (s) of the integral term (DexMV's 100 Hz control).
-      grip: ``[N, H, nu]`` the control offsets in ``actions`` that press the fingers onto a
-        held object (None: none). The reference puts a fingertip on the surface, and a finger
-        that squeezes past it is doing its job: its correction against the offset's sign is
-        scaled by ``cfg.grip_scale``.
 
     Returns:
       ``(actions [N, H, nu], sim_qpos [N, H, nq], info)``: the applied actions (in [-1, 1]),
@@ -106,14 +97,10 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
     kp, ki = (jnp.asarray(g) for g in _gains(cfg, nu))
     ref_next = np.concatenate([qpos[:, 1:, :nu], qpos[:, -1:, :nu]], 1)
     step_mask = np.concatenate([mask[:, 1:], np.zeros_like(mask[:, :1])], 1)
-    if grip is None:
-        grip = np.zeros_like(actions)
-    elif grip.shape != actions.shape:
-        raise ValueError(f"grip has shape {grip.shape}; expected {actions.shape} like actions")
     sim_q, sim_v, applied = _tracked_replay(env)(
         jnp.asarray(qpos[:, 0]), jnp.asarray(qvel[:, 0]), jnp.asarray(mocap_pos), jnp.asarray(actions),
-        jnp.asarray(ref_next), jnp.asarray(step_mask), jnp.asarray(np.sign(grip), jnp.float32), kp, ki, half,
-        jnp.float32(dt), jnp.float32(cfg.integral_limit), jnp.float32(cfg.grip_scale))
+        jnp.asarray(ref_next), jnp.asarray(step_mask), kp, ki, half, jnp.float32(dt),
+        jnp.float32(cfg.integral_limit))
     applied = np.asarray(applied)
     valid = mask > 0
     at_bound = (np.abs(applied) >= 1.0 - 1e-6) & valid[..., None]
@@ -137,21 +124,20 @@ def replay(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: n
 def _tracked_replay(env):
     """The env's jitted, vmapped tracked replay (one per env, so the gains do not recompile it)."""
 
-    def one(q0, v0, mocap, actions, ref_next, step_mask, grip_sign, kp, ki, half, dt, ilim, grip_scale):
+    def one(q0, v0, mocap, actions, ref_next, step_mask, kp, ki, half, dt, ilim):
         state = env.reset_to(jax.random.PRNGKey(0), q0, v0, mocap)
 
         def body(carry, x):
             state, integ = carry
-            ff, ref, valid, grip = x
+            ff, ref, valid = x
             err = (ref - state.physics.qpos[:nu]) * valid
-            err = jnp.where(err * grip < 0, grip_scale * err, err)
             integ = jnp.clip(integ + ki * err * dt, -ilim, ilim)
             act = jnp.clip(ff + (kp * err + integ) / half, -1.0, 1.0)
             state = env.step(state, act)
             return (state, integ), (state.physics.qpos, state.physics.qvel, act)
 
         nu = kp.shape[0]
-        _, out = jax.lax.scan(body, (state, jnp.zeros(nu)), (actions, ref_next, step_mask, grip_sign))
+        _, out = jax.lax.scan(body, (state, jnp.zeros(nu)), (actions, ref_next, step_mask))
         return out
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, 0, 0, 0, None, None, None, None, None, None)))
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, None)))
