@@ -71,3 +71,31 @@ def test_bench_contact_cost_needs_the_noslip_off_reference():
 
     with pytest.raises(SystemExit):
         bench_contact_cost.main(["--obj", "mug", "--policy", "x.npz", "--noslip", "20", "5"])
+
+
+def test_bench_grip_counts_the_servo_offsets_of_the_lifted_steps():
+    import envs
+    from benchmarks import bench_grip
+
+    m = envs.make("relocate-mug").mj_model
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    B, T = 2, 10
+    qpos = np.tile(m.qpos0, (B, T, 1))
+    qpos[..., :30] = 0.5 * (lo + hi)  # every joint mid-range: action 0 is ctrl = q
+    qpos[:, 5:, bench_grip.OBJ_Z] += 0.05  # lifted from step 5 on
+    actions = np.zeros((B, T, m.nu))
+    index = [a for a in range(m.nu) if m.actuator(a).name.startswith("A_FFJ")]
+    thumb = [a for a in range(m.nu) if m.actuator(a).name.startswith("A_THJ")]
+    # an offset of 0.2 rad on the index while lifted, and of 0.3 rad on the thumb only before
+    actions[:, 5:, index] = 0.2 / (0.5 * (hi - lo))[index]
+    actions[:, :5, thumb] = 0.3 / (0.5 * (hi - lo))[thumb]
+    row = bench_grip.grip_table(m, qpos, actions, np.ones((B, T)), 0.02)
+    assert row["lifted steps"] == row["counted steps"] == 0.5 and row["episodes lifting"] == 1.0
+    assert row["index |ctrl-q|"] == pytest.approx(0.2, abs=1e-6)
+    assert row["thumb |ctrl-q|"] == pytest.approx(0.0, abs=1e-6) and row["middle |ctrl-q|"] == pytest.approx(0.0, abs=1e-6)
+    # a dataset's hold, not its lift, picks the steps: the thumb's offset counts there
+    held = np.zeros((B, T))
+    held[:, :5] = 1.0
+    row = bench_grip.grip_table(m, qpos, actions, np.ones((B, T)), 0.02, held)
+    assert row["counted steps"] == 0.5 and row["thumb |ctrl-q|"] == pytest.approx(0.3, abs=1e-6)
+    assert row["index |ctrl-q|"] == pytest.approx(0.0, abs=1e-6)
