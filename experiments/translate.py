@@ -997,22 +997,27 @@ def balanced_grip(normals: np.ndarray, arms: np.ndarray, force: float, length: f
     rest), so this is a least-squares balance, not an exact one.
 
     Args:
-      normals: ``[K, 3]`` unit inward normals ``u_k`` (world frame).
-      arms: ``[K, 3]`` contact points relative to the object's centre of mass ``r_k`` (m).
+      normals: ``[..., K, 3]`` unit inward normals ``u_k`` (world frame); leading dims are
+        independent grips (the frames of a demo, solved in one batched call).
+      arms: ``[..., K, 3]`` contact points relative to the object's centre of mass ``r_k`` (m).
       force: mean magnitude (N).
       length: the torque's lever (m): a torque of ``force * length`` counts as much as a net
         force of ``force``.
+
+    Returns:
+      ``[..., K]`` magnitudes (N).
     """
-    K = normals.shape[0]
+    K = normals.shape[-2]
+    batch = normals.shape[:-2]
     if K == 0:
-        return np.zeros(0)
-    A = np.concatenate([normals.T, np.cross(arms, normals).T / length])  # [6, K]
+        return np.zeros(batch + (0,))
+    A = np.concatenate([normals, np.cross(arms, normals) / length], -1)  # [..., K, 6]: A^T of the docstring
     # KKT system of the equality-constrained least squares (all forces in units of ``force``)
-    kkt = np.zeros((K + 1, K + 1))
-    kkt[:K, :K] = A.T @ A + reg * np.eye(K)
-    kkt[:K, K] = kkt[K, :K] = 1.0
-    rhs = np.concatenate([np.full(K, reg), [K]])
-    f = np.linalg.solve(kkt, rhs)[:K]
+    kkt = np.zeros(batch + (K + 1, K + 1))
+    kkt[..., :K, :K] = A @ np.swapaxes(A, -1, -2) + reg * np.eye(K)
+    kkt[..., :K, K] = kkt[..., K, :K] = 1.0
+    rhs = np.broadcast_to(np.concatenate([np.full(K, reg), [K]]), batch + (K + 1,))
+    f = np.linalg.solve(kkt, rhs[..., None])[..., :K, 0]
     return force * np.maximum(f, floor)
 
 
@@ -1041,30 +1046,39 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
     jac = np.zeros((3, m.nv))
     out = np.zeros(qpos.shape[:2] + (m.nu,), np.float32)
     for i in range(qpos.shape[0]):
-        for k in np.flatnonzero(held[i] > 0):
+        frames = np.flatnonzero(held[i] > 0)
+        on = np.flatnonzero(contacts[i]) if gc.grip_force > 0 else np.zeros(0, int)
+        F, K = frames.size, on.size
+        if F == 0:
+            continue
+        # MuJoCo per frame: the poses and the Jacobians of the contact sites and of the carry
+        R, centre, com = np.zeros((F, 3, 3)), np.zeros((F, 3)), np.zeros((F, 3))
+        tips = np.zeros((F, K, 3))
+        jac_tips = np.zeros((F, K, 3, m.nv))
+        jac_carry = np.zeros((F, 3, m.nv))
+        for j, k in enumerate(frames):
             d.qpos[:] = qpos[i, k]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            tau = np.zeros(m.nv)
-            if gc.grip_force > 0:
-                pose_R = d.xmat[obj].reshape(3, 3)
-                tips = d.site_xpos[sites]
-                _, n = _sdf_and_normal((tips - d.xpos[obj]) @ pose_R, prims)
-                on = np.flatnonzero(contacts[i])
-                inward = -(n[on] @ pose_R.T)  # [K, 3] world frame
-                mags = (balanced_grip(inward, tips[on] - d.xipos[obj], gc.grip_force)
-                        if gc.balance_grip else np.full(on.size, gc.grip_force))
-                for f, u, g in zip(on, inward, mags):
-                    mujoco.mj_jacSite(m, d, jac, None, sites[f])
-                    hand = jac.copy()
-                    hand[:, :8] = 0.0  # an internal force of the hand: arm and wrist do not feel it
-                    tau += hand.T @ (g * u)
+            R[j], centre[j], com[j] = d.xmat[obj].reshape(3, 3), d.xpos[obj], d.xipos[obj]
+            tips[j] = d.site_xpos[sites][on]
+            for c, f in enumerate(on):
+                mujoco.mj_jacSite(m, d, jac_tips[j, c], None, sites[f])
             if gc.carry_weight:
-                mujoco.mj_jac(m, d, jac, None, d.xipos[obj], palm)
-                arm = jac.copy()
-                arm[:, 8:] = 0.0
-                tau += arm.T @ np.array([0.0, 0.0, weight])
-            out[i, k] = held[i, k] * tau[dof] / gain
+                mujoco.mj_jac(m, d, jac_carry[j], None, d.xipos[obj], palm)
+        # numpy for all the frames at once
+        tau = np.zeros((F, m.nv))
+        if K:
+            local = np.einsum("fkj,fjl->fkl", tips - centre[:, None], R)  # object frame
+            _, n = _sdf_and_normal(local.reshape(-1, 3), prims)
+            inward = -np.einsum("fkl,fjl->fkj", n.reshape(F, K, 3), R)  # [F, K, 3] world frame
+            mags = (balanced_grip(inward, tips - com[:, None], gc.grip_force)
+                    if gc.balance_grip else np.full((F, K), gc.grip_force))
+            # an internal force of the hand: arm and wrist do not feel it
+            tau[:, 8:] += np.einsum("fkjv,fkj->fv", jac_tips[..., 8:], mags[..., None] * inward)
+        if gc.carry_weight:
+            tau[:, :8] += jac_carry[:, 2, :8] * weight  # J^T (0, 0, m g) on the arm and wrist
+        out[i, frames] = held[i, frames, None] * tau[:, dof] / gain
     return out
 
 

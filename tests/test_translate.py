@@ -517,6 +517,14 @@ def test_balanced_grip_cancels_the_net_push():
     assert f[0] > 2.5 * f[1:].max()
     np.testing.assert_allclose(tr.balanced_grip(u[:2], r[:2], 10.0), 10.0, rtol=0.05)  # opposed pair
     assert tr.balanced_grip(u[:0], r[:0], 10.0).shape == (0,)
+    # leading dims are independent grips (contact_ctrl solves a demo's frames in one call)
+    u2, r2 = np.stack([u, u[[1, 0, 3, 2]]]), np.stack([r, r[::-1] * 1.5])
+    batched = tr.balanced_grip(u2, r2, 10.0)
+    assert batched.shape == (2, 4)
+    for b in range(2):
+        np.testing.assert_allclose(batched[b], tr.balanced_grip(u2[b], r2[b], 10.0), rtol=1e-12)
+    assert not np.allclose(batched[0], batched[1])
+    assert tr.balanced_grip(u2[:, :0], r2[:, :0], 10.0).shape == (2, 0)
 
 
 def test_approach_keeps_the_palm_off_the_resting_object():
