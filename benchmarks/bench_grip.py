@@ -30,6 +30,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks import print_rows  # noqa: E402
 from dexmv_jax import pretrained  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
 
@@ -118,11 +119,7 @@ def main(argv=None) -> dict:
         for path in args.demos:
             q, a, mask, held = demo_replays(env, path)
             rows[f"demos {path}"] = grip_table(env.mj_model, q, a, mask, args.lift, held)
-    cols = list(next(iter(rows.values())))
-    print("| source | " + " | ".join(cols) + " |")
-    print("|---|" + "---|" * len(cols))
-    for src, row in rows.items():
-        print(f"| {src} | " + " | ".join(f"{row[c]:.2f}" for c in cols) + " |")
+    print_rows("source", rows)
     print(f"(policies: {args.episodes} deterministic episodes, seed {args.seed}, counting the steps with "
           f"the object > {args.lift} m up; demos: open-loop replay, counting the hold's steps; offsets in N m)")
     return rows

@@ -27,6 +27,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks import print_rows  # noqa: E402
 from dexmv_jax import pretrained  # noqa: E402
 from dexmv_jax.evaluation import make_evaluate  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
@@ -72,11 +73,7 @@ def main(argv=None) -> dict:
         if not name.startswith("relocate"):
             raise ValueError(f"{path} is a {name} policy; this benchmark needs a relocate one")
         rows[path] = following(*final_positions(env, params, args.episodes, args.seed), args.lift)
-    cols = list(next(iter(rows.values())))
-    print("| policy | " + " | ".join(cols) + " |")
-    print("|---|" + "---|" * len(cols))
-    for path, row in rows.items():
-        print(f"| {path} | " + " | ".join(f"{row[c]:.2f}" for c in cols) + " |")
+    print_rows("policy", rows)
     print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}; slopes and "
           f"correlations over the episodes whose object ends lifted > {args.lift} m)")
     return rows
