@@ -1011,7 +1011,7 @@ def balanced_grip(normals: np.ndarray, arms: np.ndarray, force: float, length: f
     batch = normals.shape[:-2]
     if K == 0:
         return np.zeros(batch + (0,))
-    A = np.concatenate([normals, np.cross(arms, normals) / length], -1)  # [..., K, 6]: A^T of the docstring
+    A = np.concatenate([normals, np.cross(arms, normals) / length], -1)  # [..., K, 6]: per fingertip, its force and torque per unit
     # KKT system of the equality-constrained least squares (all forces in units of ``force``)
     kkt = np.zeros(batch + (K + 1, K + 1))
     kkt[..., :K, :K] = A @ np.swapaxes(A, -1, -2) + reg * np.eye(K)
@@ -1043,7 +1043,6 @@ def contact_ctrl(m, qpos: np.ndarray, held: np.ndarray, contacts: np.ndarray, pr
     gain = m.actuator_gainprm[:, 0] * m.actuator_gear[:, 0]
     dof = np.asarray([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in range(m.nu)])
     d = mujoco.MjData(m)
-    jac = np.zeros((3, m.nv))
     out = np.zeros(qpos.shape[:2] + (m.nu,), np.float32)
     for i in range(qpos.shape[0]):
         frames = np.flatnonzero(held[i] > 0)
