@@ -58,8 +58,13 @@ def demo_replays(env, path: str):
     open-loop replay (``qpos``: the state before each action)."""
     from retarget import tracking
 
+    keys = ("qpos", "qvel", "actions", "mask", "target", "held")
     with np.load(path) as f:
-        d = {k: f[k] for k in ("qpos", "qvel", "actions", "mask", "target", "held")}
+        missing = [k for k in keys if k not in f.files]
+        if missing:
+            raise ValueError(f"{path} has no {missing}: pass a robot-demo dataset of experiments.translate "
+                             f"(one holds {list(keys)})")
+        d = {k: f[k] for k in keys}
     if d["actions"].shape[-1] != env.action_size:
         raise ValueError(f"{path}: {d['actions'].shape[-1]} actions per step; the env has {env.action_size}")
     sim = tracking.replay(env, d["qpos"], d["qvel"], d["actions"], d["mask"], d["target"][:, None, :])
@@ -93,6 +98,12 @@ def grip_table(m, qpos: np.ndarray, actions: np.ndarray, mask: np.ndarray, min_l
     return row
 
 
+def _check_relocate(env_name: str, what: str) -> None:
+    if not env_name.startswith("relocate"):
+        raise ValueError(f"{what} is for {env_name}; this benchmark needs a relocate env (its object's "
+                         f"height is qpos[{OBJ_Z}])")
+
+
 def main(argv=None) -> dict:
     import envs
 
@@ -112,9 +123,11 @@ def main(argv=None) -> dict:
     rows = {}
     for path in args.policy:
         params, name, env = evaluate_lib.resolve_policy(path, None, args.env)
+        _check_relocate(name, path)
         q, a = policy_rollouts(env, params, args.episodes, args.seed)
         rows[f"policy {path}"] = grip_table(env.mj_model, q, a, np.ones(a.shape[:2]), args.lift)
     if args.demos:
+        _check_relocate(args.env, "--env")
         env = envs.make(args.env)
         for path in args.demos:
             q, a, mask, held = demo_replays(env, path)

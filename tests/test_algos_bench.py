@@ -99,3 +99,14 @@ def test_bench_grip_counts_the_servo_offsets_of_the_lifted_steps():
     row = bench_grip.grip_table(m, qpos, actions, np.ones((B, T)), 0.02, held)
     assert row["counted steps"] == 0.5 and row["thumb |ctrl-q|"] == pytest.approx(0.3, abs=1e-6)
     assert row["index |ctrl-q|"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_bench_grip_rejects_a_file_that_is_no_robot_demo_dataset(tmp_path):
+    from benchmarks import bench_grip
+
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, qpos=np.zeros((1, 2, 37)))
+    with pytest.raises(ValueError, match=r"has no \['qvel', 'actions', 'mask', 'target', 'held'\]"):
+        bench_grip.main(["--env", "relocate-mug", "--demos", str(bad)])
+    with pytest.raises(ValueError, match="needs a relocate env"):
+        bench_grip.main(["--env", "pour", "--demos", str(bad)])
