@@ -22,6 +22,12 @@ directories), as RESULTS.md rebuilds its table from the committed ``results/``::
 
     python -m experiments.sweep --objs mug --algos dapg --only-runs \
         --runs results/relocate-mug-dapg/eval.json results/relocate-mug-dapg/eval_seeds12.json
+
+``--runs`` takes every word after it, so overrides that follow it come after ``--`` (here the
+table of runs extended to 450 iterations)::
+
+    python -m experiments.sweep --objs mug --algos dapg --only-runs \
+        --runs results/relocate-mug-dapg-envreplay-norm-s*-450/eval.json -- train.num_iters=450
 """
 
 from __future__ import annotations
@@ -66,6 +72,10 @@ def _extra_run(run: Path, preset: str) -> tuple[Path, dict]:
     and preset."""
     path = _eval_path(Path(run))
     if not path.exists():
+        if "=" in str(run):  # --runs takes every word after it, overrides included
+            raise FileNotFoundError(f"--runs {run}: no such run; a key=value override after --runs is read "
+                                    f"as a run: give overrides before every option or after '--' "
+                                    f"(... --runs A B -- {run})")
         raise FileNotFoundError(f"--runs {run}: no {path.name} there (the run has not finished, or this "
                                 f"is neither a run directory nor an evaluation JSON file)")
     ev = json.loads(path.read_text())
@@ -95,7 +105,7 @@ def main(argv=None) -> str:
                    help="further run directories (or their eval JSON files) whose seeds join their cells")
     p.add_argument("--only-runs", action="store_true",
                    help="build the table from --runs alone (implies --aggregate-only)")
-    p.add_argument("overrides", nargs="*", help="key.sub=value overrides for every cell")
+    p.add_argument("overrides", nargs="*", help="key.sub=value overrides for every cell (after '--' when they follow --runs)")
     args = p.parse_args(argv)
     if args.only_runs and not args.runs:
         p.error("--only-runs needs --runs")
@@ -112,8 +122,9 @@ def main(argv=None) -> str:
             configs[(obj or task, algo)] = cfg
             evals[(obj or task, algo)] = []
     cell_of_env = {(cfg.env_name, cfg.algo): cell for cell, cfg in configs.items()}
-    for run in args.runs:  # checked before any training starts
-        path, ev = _extra_run(run, args.preset)
+    # every entry read (an override mistaken for a run found) before the cells are checked
+    extra_runs = [(run, *_extra_run(run, args.preset)) for run in args.runs]
+    for run, path, ev in extra_runs:  # checked before any training starts
         cell = cell_of_env.get((ev["env"], ev["algo"]))
         if cell is None:
             raise ValueError(f"--runs {run} is {ev['env']} {ev['algo']}, not a cell of this table "
@@ -121,7 +132,9 @@ def main(argv=None) -> str:
         iters = configs[cell].train.num_iters
         if ev.get("iterations", iters) != iters:
             raise ValueError(f"--runs {run} trained {ev['iterations']} iterations; this table's "
-                             f"{args.preset!r} schedule is {iters}: leave it out of the table")
+                             f"{args.preset!r} schedule is {iters}: leave it out of the table, or "
+                             f"make a table of that schedule (... --runs ... -- train.num_iters="
+                             f"{ev['iterations']})")
         if not args.aggregate_only:
             again = sorted(set(ev.get("seeds", [])) & set(args.seeds))
             if again:

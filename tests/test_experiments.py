@@ -200,6 +200,12 @@ def test_sweep_aggregates_the_papers_tables(tmp_path):
     (tmp_path / "eval_long.json").write_text(json.dumps({**extra, "seeds": [3], "iterations": 450}))
     with pytest.raises(ValueError, match="trained 450 iterations; this table's 'cpu' schedule is 300"):
         sweep.main(["--objs", "mug", "--algos", "dapg", "--only-runs", "--runs", str(tmp_path / "eval_long.json")])
+    table = sweep.main(["--objs", "mug", "--algos", "dapg", "--out", str(tmp_path), "--only-runs",
+                        "--runs", str(tmp_path / "eval_long.json"), "--", "train.num_iters=450"])
+    assert "| DAPG | 0.00±0.00 (1) |" in table
+    with pytest.raises(FileNotFoundError, match="override after --runs is read as a run"):
+        sweep.main(["--objs", "mug", "--algos", "dapg", "--only-runs", "--runs", str(tmp_path / "eval_long.json"),
+                    "train.num_iters=450"])
     # pour and place inside report the mean task score in %, as the paper does
     write("pour-dapg-cpu", [0.0, 1.0], score=[0.2, 0.3])
     write("place_inside-dapg-cpu", [0.0], score=[0.125])
