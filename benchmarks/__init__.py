@@ -9,3 +9,11 @@ def print_rows(first: str, rows: dict, fmt: str = ".2f") -> None:
     print("|---|" + "---|" * len(cols))
     for name, row in rows.items():
         print(f"| {name} | " + " | ".join(format(row[c], fmt) for c in cols) + " |")
+
+
+def require_relocate(env_name: str, what: str) -> None:
+    """Raises unless ``env_name`` is a relocate env: the grip and target-following benchmarks read
+    the object's pose from the relocate scene's qpos layout (its free joint after the 30 robot joints)."""
+    if not env_name.startswith("relocate"):
+        raise ValueError(f"{what} is for {env_name}; this benchmark needs a relocate env (the object's "
+                         f"free joint after the 30 robot joints)")

@@ -30,7 +30,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks import print_rows  # noqa: E402
+from benchmarks import print_rows, require_relocate  # noqa: E402
 from dexmv_jax import pretrained  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
 
@@ -98,12 +98,6 @@ def grip_table(m, qpos: np.ndarray, actions: np.ndarray, mask: np.ndarray, min_l
     return row
 
 
-def _check_relocate(env_name: str, what: str) -> None:
-    if not env_name.startswith("relocate"):
-        raise ValueError(f"{what} is for {env_name}; this benchmark needs a relocate env (its object's "
-                         f"height is qpos[{OBJ_Z}])")
-
-
 def main(argv=None) -> dict:
     import envs
 
@@ -123,11 +117,11 @@ def main(argv=None) -> dict:
     rows = {}
     for path in args.policy:
         params, name, env = evaluate_lib.resolve_policy(path, None, args.env)
-        _check_relocate(name, path)
+        require_relocate(name, path)
         q, a = policy_rollouts(env, params, args.episodes, args.seed)
         rows[f"policy {path}"] = grip_table(env.mj_model, q, a, np.ones(a.shape[:2]), args.lift)
     if args.demos:
-        _check_relocate(args.env, "--env")
+        require_relocate(args.env, "--env")
         env = envs.make(args.env)
         for path in args.demos:
             q, a, mask, held = demo_replays(env, path)

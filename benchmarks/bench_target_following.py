@@ -27,7 +27,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks import print_rows  # noqa: E402
+from benchmarks import print_rows, require_relocate  # noqa: E402
 from dexmv_jax import pretrained  # noqa: E402
 from dexmv_jax.evaluation import make_evaluate  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
@@ -70,8 +70,7 @@ def main(argv=None) -> dict:
     rows = {}
     for path in args.policies:
         params, name, env = evaluate_lib.resolve_policy(path, None, args.env)
-        if not name.startswith("relocate"):
-            raise ValueError(f"{path} is a {name} policy; this benchmark needs a relocate one")
+        require_relocate(name, path)
         rows[path] = following(*final_positions(env, params, args.episodes, args.seed), args.lift)
     print_rows("policy", rows)
     print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}; slopes and "
