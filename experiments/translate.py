@@ -22,7 +22,8 @@ tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actio
 poses are interpolated to 100 Hz; the relocate target is the hindsight goal (last object
 position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
-DexMV-style translation). Observations and rewards are the env's own, computed on the demo
+DexMV-style translation); ``synth_grasp=side`` grips the synthetic bottle and box from the
+side, as DexMV's real mustard demo does, instead of from the top. Observations and rewards are the env's own, computed on the demo
 states: by default the reference motion (DexMV's: the retargeted robot joints, the object on
 its measured path); ``states=replay`` takes the tracked replay's simulated states instead, the
 ones the actions reproduce open loop, so every (observation, action) pair is one the env can
@@ -262,6 +263,9 @@ class TranslateConfig:
     grasp: GraspConfig = GraspConfig()
     track: Any = None  # retarget.tracking.TrackConfig (filled by default_config)
     synth_speed: float = 0.0  # pace of synthetic demos; 0 = the task's (TaskRules.synth_speed)
+    # how synthetic demos grip the object: "top", or "side" (the bottle and the box only;
+    # dexmv_jax.human.synthetic.GRASPS)
+    synth_grasp: str = "top"
     # "demo": the robot starts at the first retargeted pose; "env": at the env's reset pose,
     # blended into the demo over ``start_blend`` seconds (:func:`blend_start`)
     start: str = "demo"
@@ -275,7 +279,11 @@ class TranslateConfig:
     keep: str = "all"
 
     def __post_init__(self):
+        from dexmv_jax.human import synthetic
+
         check_demo_choices(self)
+        if self.synth_grasp not in synthetic.GRASPS:
+            raise ValueError(f"unknown synth_grasp={self.synth_grasp!r}; valid: {list(synthetic.GRASPS)}")
         if self.start_blend <= 0:
             raise ValueError(f"start_blend must be > 0 seconds, got {self.start_blend}")
 
@@ -304,13 +312,15 @@ def default_config(objective: str = "vector") -> TranslateConfig:
 # ----------------------------------------------------------------------------- human side
 
 
-def human_demos(task: str, obj: str, source: str, num: int, noise: str, seed: int, speed: float = 1.0):
-    """``HumanDemo`` batch in the table frame from the generator or a DexMV directory."""
+def human_demos(task: str, obj: str, source: str, num: int, noise: str, seed: int, speed: float = 1.0,
+                grasp: str = "top"):
+    """``HumanDemo`` batch in the table frame from the generator (at pace ``speed``, gripping
+    with ``grasp``) or a DexMV directory."""
     from dexmv_jax import human
     from dexmv_jax.human import synthetic
 
     if source == "synthetic":
-        cfg = dataclasses.replace(synthetic.default_config(), speed=speed)
+        cfg = dataclasses.replace(synthetic.default_config(), speed=speed, grasp=grasp)
         return human.generate(task, obj, num, jax.random.PRNGKey(seed), noise=noise, cfg=cfg)
     path = Path(source)
     if not path.is_dir():
@@ -1169,7 +1179,7 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
 
     speed = cfg.synth_speed or rules.synth_speed
     if human_batch is None:
-        human_batch = human_demos(task, obj, source, num, noise, seed, speed)
+        human_batch = human_demos(task, obj, source, num, noise, seed, speed, cfg.synth_grasp)
     demos = human_batch
     demos = human.fill_missing(demos)
     if cfg.smooth:

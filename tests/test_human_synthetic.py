@@ -1,5 +1,6 @@
 """Synthetic human demos: hand model, grasp contacts, object motion, noise MPJPE, speed."""
 
+import dataclasses
 import time
 
 import jax
@@ -12,7 +13,7 @@ from dexmv_jax.human import hand_model, keypoints, noise, objects, synthetic
 
 N = 100
 # Objects whose primitive grasp reliably puts two or more fingertips on the surface.
-WELL_GRASPED = ("mustard_bottle", "tomato_soup_can", "mug")
+WELL_GRASPED = ("mustard_bottle", "sugar_box", "tomato_soup_can", "mug")
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +30,9 @@ def others():
     return {
         "pour": synthetic.generate_with_info("pour", "mug", N, jax.random.PRNGKey(10), noise=None),
         "place_inside": synthetic.generate_with_info("place_inside", "banana", N, jax.random.PRNGKey(11), noise=None),
+        "relocate (side grasp)": synthetic.generate_with_info(
+            "relocate", "mustard_bottle", N, jax.random.PRNGKey(12), noise=None,
+            cfg=dataclasses.replace(synthetic.default_config(), grasp="side")),
     }
 
 
@@ -123,9 +127,27 @@ def test_grasps_touch_the_surface_without_entering_it(relocate, others):
         assert min(worst) > -1e-3, f"{task}/{obj}: a finger is inside the object ({min(worst):.4f} m)"
         assert clear.min() > -1e-3
         near = (clear < 0.01).sum(axis=1)
-        # Thin and flat objects (sugar box, clamp, banana) are only held to "never inside".
+        # Flat objects (clamp, banana) are only held to "never inside".
         if obj in WELL_GRASPED:
             assert np.mean(near >= 2) >= 0.95, (task, obj, np.mean(near >= 2))
+
+
+def test_top_grasps_keep_the_thumb_side_level_side_grasps_tilt_it_down(relocate, others):
+    def radial_z(demo, info):  # z of the wrist frame's radial (thumb-side) axis at the grasp
+        frames = np.asarray(demo.joint_frames[:, :, 0])
+        return frames[np.arange(N), np.asarray(info.contact_frame), 2, 2]
+
+    top = radial_z(*relocate["mustard_bottle"])
+    side = radial_z(*others["relocate (side grasp)"])
+    assert np.abs(top).max() < 0.2, np.abs(top).max()  # about level: rot_y of +-0.15 rad
+    assert side.max() < -0.2, side.max()  # the handshake's tilt of R_SIDE_TILT_DEG
+
+
+def test_grasp_choice_is_checked():
+    with pytest.raises(ValueError, match="valid"):
+        synthetic.SynthConfig(grasp="palm")
+    with pytest.raises(ValueError, match="tall objects"):
+        synthetic.object_params("mug", 1.0, grasp="side")
 
 
 def test_pour_tilts_the_mug_over_the_tank_and_place_puts_the_banana_in_the_mug(others):

@@ -293,7 +293,8 @@ def test_translation_config_choices():
     from dexmv_jax import config as config_lib
     from experiments import translate as tr
 
-    for bad, name in (("keep=some", "keep"), ("states=sim", "states"), ("start=table", "start")):
+    for bad, name in (("keep=some", "keep"), ("states=sim", "states"), ("start=table", "start"),
+                      ("synth_grasp=palm", "synth_grasp")):
         with pytest.raises(ValueError, match=f"unknown {name}=.*valid"):
             config_lib.apply_overrides(tr.default_config(), [bad])
     with pytest.raises(ValueError, match="start_blend"):

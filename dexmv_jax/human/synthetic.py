@@ -16,9 +16,10 @@ it. The object stays at rest until the grasp has closed and then moves rigidly w
 (and stays where it was let go).
 
 Contact quality (fraction of 100 demos with at least two fingertips within 1 cm of the surface,
-none inside it): mustard bottle, tomato soup can, mug (relocate and pour) 1.0; the primitive
-grasps of the thin sugar box (0.16), the flat large clamp (0.08) and the banana (0.0) keep the
-hand outside the object but mostly touch it with phalanges, not fingertips.
+none inside it): mustard bottle, tomato soup can, mug (relocate and pour) 1.0, sugar box 0.96
+(1.0 gripped from the side, ``SynthConfig.grasp``); the primitive grasps of the flat large
+clamp (0.09) and the banana (0.0) keep the hand outside the object but mostly touch it with
+phalanges, not fingertips.
 
 World frame (the table frame, z up, table top z = 0): the hand starts near the robot's rest
 palm (0, -0.2, 0.15), raised above tall objects (``START_CLEARANCE``), objects stand near the
@@ -88,6 +89,8 @@ class SynthConfig:
       tip_radius: clearance of the fingertip keypoint from the surface at contact, m at scale 1.
       bisection_iters: iterations of each finger-closing bisection.
       place_mug_scale: scale of the static mug of the place task (DexMV trains with 1.5).
+      grasp: ``"top"`` (palm down over the object) or ``"side"`` (the tilted handshake,
+        ``R_SIDE_TILT_DEG``; the tall objects of :data:`SIDE_GRASP_OBJECTS` only).
     """
 
     fps: float = 25.0
@@ -101,6 +104,11 @@ class SynthConfig:
     tip_radius: float = 0.006
     bisection_iters: int = 12
     place_mug_scale: float = 1.5
+    grasp: str = "top"
+
+    def __post_init__(self):
+        if self.grasp not in GRASPS:
+            raise ValueError(f"unknown grasp {self.grasp!r}; valid: {list(GRASPS)}")
 
 
 def default_config() -> SynthConfig:
@@ -172,14 +180,23 @@ class ObjectParams:
     side_grasp: jax.Array
 
 
-# Upright objects are gripped from the side as in DexMV's real demo; flat ones from the top.
-# Tall objects are gripped from the side as in DexMV's real demo; short and flat ones from the
-# top (from the side the thumb would pass over their top).
-_SIDE_OBJECTS = ("mustard_bottle", "sugar_box")
+# Objects are gripped from the top by default; short and flat ones only can be (from the side
+# the thumb would pass over their top). The tall bottle and box can also be gripped from the
+# side, as in DexMV's real mustard demo, but their translated demos then rarely lift them: the
+# palm and the little finger knock them over on the approach, and the fingers do not squeeze
+# (BENCHMARKS.md, "validation gates").
+GRASPS = ("top", "side")
+SIDE_GRASP_OBJECTS = ("mustard_bottle", "sugar_box")
 
 
-def object_params(name: str, scale: float, rest_rotation: np.ndarray | None = None) -> ObjectParams:
-    """Parameters of object ``name`` at ``scale`` (host-side)."""
+def object_params(name: str, scale: float, rest_rotation: np.ndarray | None = None,
+                  grasp: str = "top") -> ObjectParams:
+    """Parameters of object ``name`` at ``scale`` gripped with ``grasp`` (host-side)."""
+    if grasp not in GRASPS:
+        raise ValueError(f"unknown grasp {grasp!r}; valid: {list(GRASPS)}")
+    if grasp == "side" and name not in SIDE_GRASP_OBJECTS:
+        raise ValueError(f"the side grasp is for the tall objects {list(SIDE_GRASP_OBJECTS)}, "
+                         f"not {name!r} (its thumb would pass over the top); use grasp='top'")
     shape = objects.grasp_shape(name, scale)
     R = objects.rest_rotation(name) if rest_rotation is None else np.asarray(rest_rotation)
     kind = np.zeros(3, np.float32)
@@ -192,7 +209,7 @@ def object_params(name: str, scale: float, rest_rotation: np.ndarray | None = No
         half_extents=f(shape.half_extents),
         rounding=f(shape.rounding),
         center=f(shape.center),
-        side_grasp=f(1.0 if name in _SIDE_OBJECTS else 0.0),
+        side_grasp=f(1.0 if grasp == "side" else 0.0),
     )
 
 
@@ -709,7 +726,7 @@ def generate_with_info(
         raise ValueError(f"n must be >= 1, got {n}")
     scale = _DEFAULT_SCALE[task] if cfg.object_scale is None else float(cfg.object_scale)
     rest = rotations.quat_to_mat(jnp.asarray(PLACE_BANANA_QUAT)) if task == "place_inside" else None
-    params = object_params(obj, scale, None if rest is None else np.asarray(rest))
+    params = object_params(obj, scale, None if rest is None else np.asarray(rest), cfg.grasp)
     k_clean, k_noise = jax.random.split(key)
     kp, frames, obj_pose, mask, info = _generate_clean(k_clean, params, task, int(n), cfg)
     demo = data.HumanDemo(
