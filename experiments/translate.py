@@ -23,8 +23,8 @@ poses are interpolated to 100 Hz; the relocate target is the hindsight goal (las
 position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
 DexMV-style translation); ``synth_grasp=side`` grips the synthetic bottle and box from the
-side, as DexMV's real mustard demo does, instead of from the top. Observations and rewards are the env's own, computed on the demo
-states: by default the reference motion (DexMV's: the retargeted robot joints, the object on
+side, as DexMV's real mustard demo does, instead of from the top. Observations and rewards
+are the env's own, computed on the demo states: by default the reference motion (DexMV's: the retargeted robot joints, the object on
 its measured path); ``states=replay`` takes the tracked replay's simulated states instead, the
 ones the actions reproduce open loop, so every (observation, action) pair is one the env can
 produce. ``start=env`` fades the robot in from the env's reset pose over the first
