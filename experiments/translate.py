@@ -24,10 +24,10 @@ position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabi
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
 DexMV-style translation); ``synth_grasp=side`` grips the synthetic bottle and box from the
 side, as DexMV's real mustard demo does, instead of from the top. Observations and rewards
-are the env's own, computed on the demo states: by default the reference motion (DexMV's: the retargeted robot joints, the object on
-its measured path); ``states=replay`` takes the tracked replay's simulated states instead, the
-ones the actions reproduce open loop, so every (observation, action) pair is one the env can
-produce. ``start=env`` fades the robot in from the env's reset pose over the first
+are the env's own, computed on the demo states: by default the reference motion (DexMV's:
+the retargeted robot joints, the object on its measured path); ``states=replay`` takes the
+tracked replay's simulated states instead, the ones the actions reproduce open loop, so every
+(observation, action) pair is one the env can produce. ``start=env`` fades the robot in from the env's reset pose over the first
 ``start_blend`` seconds of the kept steps (episodes start there; the human hand starts
 anywhere), and ``keep=lifted|success`` keeps only the demos whose open-loop replay lifts the
 object by 2 cm or ends in the env's success; the summary reports how many of how many were
@@ -282,8 +282,7 @@ class TranslateConfig:
         from dexmv_jax.human import synthetic
 
         check_demo_choices(self)
-        if self.synth_grasp not in synthetic.GRASPS:
-            raise ValueError(f"unknown synth_grasp={self.synth_grasp!r}; valid: {list(synthetic.GRASPS)}")
+        synthetic.check_grasp(self.synth_grasp, "synth_grasp")
         if self.start_blend <= 0:
             raise ValueError(f"start_blend must be > 0 seconds, got {self.start_blend}")
 

@@ -107,8 +107,7 @@ class SynthConfig:
     grasp: str = "top"
 
     def __post_init__(self):
-        if self.grasp not in GRASPS:
-            raise ValueError(f"unknown grasp {self.grasp!r}; valid: {list(GRASPS)}")
+        check_grasp(self.grasp)
 
 
 def default_config() -> SynthConfig:
@@ -189,11 +188,17 @@ GRASPS = ("top", "side")
 SIDE_GRASP_OBJECTS = ("mustard_bottle", "sugar_box")
 
 
+def check_grasp(grasp: str, label: str = "grasp") -> None:
+    """Raises ValueError naming the valid grasps if ``grasp`` is not one (``label``: the
+    setting's name in the caller's config)."""
+    if grasp not in GRASPS:
+        raise ValueError(f"unknown {label}={grasp!r}; valid: {list(GRASPS)}")
+
+
 def object_params(name: str, scale: float, rest_rotation: np.ndarray | None = None,
                   grasp: str = "top") -> ObjectParams:
     """Parameters of object ``name`` at ``scale`` gripped with ``grasp`` (host-side)."""
-    if grasp not in GRASPS:
-        raise ValueError(f"unknown grasp {grasp!r}; valid: {list(GRASPS)}")
+    check_grasp(grasp)
     if grasp == "side" and name not in SIDE_GRASP_OBJECTS:
         raise ValueError(f"the side grasp is for the tall objects {list(SIDE_GRASP_OBJECTS)}, "
                          f"not {name!r} (its thumb would pass over the top); use grasp='top'")
