@@ -110,3 +110,45 @@ def test_bench_grip_rejects_a_file_that_is_no_robot_demo_dataset(tmp_path):
         bench_grip.main(["--env", "relocate-mug", "--demos", str(bad)])
     with pytest.raises(ValueError, match="needs a relocate env"):
         bench_grip.main(["--env", "pour", "--demos", str(bad)])
+
+
+def test_bench_replay_measures_the_replay_against_its_reference():
+    import envs
+    import mujoco
+    from benchmarks import bench_replay
+
+    m = envs.make("relocate-mug").mj_model
+    B, T, z = 3, 40, bench_replay.OBJ_ADR + 2
+    ref = np.tile(m.qpos0, (B, T, 1))  # the hand at rest above the table, the mug on it
+    held = np.zeros((B, T))
+    held[:, 10:] = 1.0
+    held[2] = 0.0  # never held: left out
+    d = mujoco.MjData(m)
+    d.qpos[:] = m.qpos0
+    mujoco.mj_kinematics(m, d)
+    # demo 1's mug just below the thumb tip (the thumb's capsule 9.6 mm from it), the others far
+    ref[1, :, bench_replay.OBJ_ADR:z + 1] = d.site_xpos[m.site("S_thtip").id] - [0.0, 0.0, 0.05]
+    sim = ref.copy()
+    sim[1, :, bench_replay.OBJ_ADR] += 0.01  # the replay's mug 1 cm off in x throughout
+    sim[1, 30:, z] += 0.03  # and lifted 3 cm late in the replay
+    angle = np.radians(30.0)  # the replay's mug 0 knocked 30 deg about x before the hold
+    quat = slice(bench_replay.OBJ_ADR + 3, bench_replay.OBJ_ADR + 7)
+    tilted = np.zeros(4)
+    mujoco.mju_mulQuat(tilted, np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0]), m.qpos0[quat])
+    sim[0, 5:, quat] = tilted
+    rows = bench_replay.inspect_demos(m, ref, sim, np.ones((B, T)), held, offset=5)
+    assert [r["demo"] for r in rows] == [0, 1]
+    tipped, lifted = rows
+    assert tipped["outcome"] == "tipped" and tipped["tilt at hold (deg)"] == pytest.approx(30.0, abs=1e-3)
+    assert lifted["outcome"] == "lifted" and lifted["tilt at hold (deg)"] == pytest.approx(0.0, abs=1e-3)
+    assert lifted["obj shift (mm)"] == pytest.approx(10.0, abs=1e-3)
+    assert lifted["palm err world (mm)"] == pytest.approx(0.0, abs=1e-6)  # the same hand...
+    assert lifted["palm err obj frame (mm)"] == pytest.approx(10.0, abs=1e-3)  # ...off the moved mug
+    assert lifted["hand contacts"] == 0 and lifted["finger rmse (deg)"] == 0.0
+    assert 5.0 < lifted["thumb gap ref (mm)"] < 15.0 and lifted["thumb gap replay (mm)"] != lifted["thumb gap ref (mm)"]
+    assert tipped["3-tip gap ref (mm)"] == pytest.approx(50.0) == tipped["thumb gap ref (mm)"]  # far: the reach
+    table = bench_replay.summarize(rows)
+    assert list(table) == ["lifted", "tipped", "all"] and table["all"]["demos"] == 2
+    assert table["all"]["obj shift (mm)"] == pytest.approx(0.5 * (lifted["obj shift (mm)"] + tipped["obj shift (mm)"]))
+    with pytest.raises(ValueError, match="shapes disagree"):
+        bench_replay.inspect_demos(m, ref, sim[:, :-1], np.ones((B, T)), held)
