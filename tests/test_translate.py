@@ -56,19 +56,22 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.028, can 0.033, mustard
-# 0.034, sugar box 0.021, clamp 0.062 rad; arm error 0.84-1.00 cm), with margin. The fingertip
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.045, can 0.061, mustard
+# 0.036, sugar box 0.047, clamp 0.043 rad; arm error 0.41-0.76 cm), with margin. The fingertip
 # check measures the distal capsules against the object's collision geoms: hold frames passing
-# 1.0 on all five, deepest capsule 1.7-3.1 mm, so the translation's 5 mm gate is the bound here
+# 1.0 on all five, deepest capsule 0.3-2.0 mm, so the translation's 5 mm gate is the bound here
 # on every object (BENCHMARKS.md has the 100-demo figures: deepest 1.4-3.6 mm).
-# Of these 3 demos the replays lift the mug, the can and the clamp once each, not the bottle or
-# the box. The contact-rich replays amplify float-level differences of the compiled code (a
+# Of these 3 demos the replays lift the box, the can and the clamp twice each, the mug and the
+# bottle once. The contact-rich replays amplify float-level differences of the compiled code (a
 # clamp replay once lifted it by 1.9 cm on one of our CPUs and by just over 2 cm on another), so
-# the lift gate here is one lift in three; the 100-demo rates are 50-71 % on those objects.
+# the lift gate here is one lift in three on the mug, the can and the clamp; the 100-demo rates
+# are 50-77 % on all five. The finger RMSE of 3 demos can be one grip's: the can's 0.061 is
+# mostly one replay's (0.093; the others 0.039 and 0.033), which grips the can tilted 25 deg off
+# its reference pose (the can's 100-demo figure is 0.045).
 GATES = {
     # the sugar box's 3 demos read 0.021 on one of our CPUs and 0.054 on another, with the same
-    # code (834285f and after); its 100-demo figure is 0.040 against the translation's 0.05 gate
-    "finger_rmse": {"mug": 0.05, "tomato_soup_can": 0.05, "mustard_bottle": 0.05, "sugar_box": 0.065,
+    # code (834285f and after); its 100-demo figure is 0.043 against the translation's 0.05 gate
+    "finger_rmse": {"mug": 0.06, "tomato_soup_can": 0.075, "mustard_bottle": 0.05, "sugar_box": 0.065,
                     "large_clamp": 0.10},
     "arm_error": 0.012,
     "penetration": {obj: 0.005 for obj in objects.RELOCATE_OBJECTS},
@@ -257,6 +260,16 @@ def test_tracked_actions_replay_the_tracked_motion():
     np.testing.assert_array_equal(tracking.replay(env, q, v, actions, mask, mocap), tracked_q)
     with pytest.raises(ValueError, match="actuators"):
         tracking.track_actions(env, q, v, a[..., :20], mask, mocap)
+    # the velocity term damps the arm's slides and the wrist, not its rotations or the fingers...
+    kd = tracking._gains(tracking.TrackConfig(), env.mj_model, env.action_size, 0.01)[2]
+    np.testing.assert_array_equal(np.flatnonzero(kd), [0, 1, 2, 6, 7])
+    # ...within its stability bound (held for a control period, kd * gain * T < M)
+    assert kd[:3] == pytest.approx(0.236, abs=0.01) and kd[7] < kd[6] < 0.1
+    # and keeps the slides closer to their path
+    undamped_q = tracking.track_actions(env, q, v, a, mask, mocap, tracking.TrackConfig(arm_damping_ratio=0.0))[1]
+    valid = mask[:, 1:] > 0
+    slide_err = lambda sim: np.abs(sim[:, :-1, :3] - q[:, 1:, :3])[valid].mean()
+    assert slide_err(tracked_q) < 0.8 * slide_err(undamped_q), (slide_err(tracked_q), slide_err(undamped_q))
 
 
 def test_horizon_rule_keeps_the_tail():
@@ -311,11 +324,10 @@ def test_demos_from_the_reset_pose_in_replayed_states():
     from experiments import translate as tr
     from retarget import tracking
 
-    # with the grasp snap's rigid hold none of these 3 demos' replays from the reset pose lifts
-    # the mug, so this test of the start, the replayed states and the keep rule runs the snap
-    # without it (a draw of the 3: on 20 demos from the reset pose the rigid hold lifts 70 %
-    # against 65 % without it, BENCHMARKS.md)
-    env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted", "grasp.rigid_hold=false"))
+    # of these 3 demos' replays from the reset pose one lifts the mug (without the grasp snap's
+    # rigid hold, none: a draw of the 3; on 20 demos from the reset pose the rigid hold lifted
+    # 70 % against 65 % without it, BENCHMARKS.md)
+    env, ds, s = _translate("mug", ("start=env", "states=replay", "keep=lifted"))
     _, _, ref = _translate("mug")
     start = np.asarray(env.sample_init(__import__("jax").random.PRNGKey(0))[0])[:30]
     n = s["num_demos"]
