@@ -16,11 +16,18 @@ For each demo, ``--offset`` control steps after its hold begins (the first fully
 - ``hand contacts``: MuJoCo contacts between the hand and the object in the replay;
 - ``palm err (mm)``: the replayed palm's distance from the reference palm, in the world
   (``world``) and relative to the object (``obj frame``: what the grasp depends on);
-- ``obj shift (mm)``: the replayed object's distance from the reference object;
+- ``obj shift (mm)``: the replayed object's distance from the reference object (which has
+  moved by ``hold_threshold``, 1.5 cm, when the hold begins: it starts where the object is seen
+  to leave its rest);
+- ``obj moved (mm)``: the replayed object's distance from its first position (a push);
 - ``finger rmse (deg)``: the 24 hand joints against the reference;
 - ``3-tip gap (mm)``: the mean distance from the object of the 3 fingertips nearest to it,
   replay and reference (fingertip capsules against the object's collision geoms, MuJoCo's
-  geom distance; negative inside), and the thumb's.
+  geom distance; negative inside), and the thumb's;
+- ``first touch (steps before hold)``: how long before the hold's first step the replayed hand
+  first touches the object (0: not before the hold), and ``palm first (%)`` whether a palm
+  geom is among the hand geoms of that first contact (a palm that meets a standing object
+  before the fingers close pushes it).
 
 Demos fall into four outcomes: ``lifted`` (the replay lifts the object >= ``--lift`` m at
 some step), ``tipped`` (not lifted, tilted more than ``--tipped`` deg at the hold),
@@ -45,8 +52,8 @@ from benchmarks import print_rows, require_relocate  # noqa: E402
 OBJ_ADR = 30  # qpos address of the relocate object's free joint (after the 30 robot joints)
 OUTCOMES = ("lifted", "tipped", "no contact", "contact")
 COLUMNS = ("tilt at hold (deg)", "hand contacts", "palm err world (mm)", "palm err obj frame (mm)",
-           "obj shift (mm)", "finger rmse (deg)", "3-tip gap replay (mm)", "3-tip gap ref (mm)",
-           "thumb gap replay (mm)", "thumb gap ref (mm)")
+           "obj shift (mm)", "obj moved (mm)", "finger rmse (deg)", "3-tip gap replay (mm)", "3-tip gap ref (mm)",
+           "thumb gap replay (mm)", "thumb gap ref (mm)", "first touch (steps before hold)", "palm first (%)")
 
 
 def _quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -71,6 +78,7 @@ class _Probe:
         self.tip_geoms = fingertip_geoms(m)  # thumb first (scene.FINGERTIP_SITES)
         self.hand = np.zeros(m.ngeom, bool)
         self.hand[scene.hand_geom_ids(m)] = True
+        self.palm_geoms = {g for g in scene.hand_geom_ids(m) if m.geom(int(g)).name.startswith("C_palm")}
         if self.obj_geoms.size == 0 or any(g.size == 0 for g in self.tip_geoms):
             raise ValueError(f"the model lacks collision geoms on {object_body!r} or on a fingertip")
         self.reach = reach  # gaps beyond it read as it (only the near ones matter)
@@ -88,10 +96,18 @@ class _Probe:
         out = {"palm": d.xpos[self.palm].copy(), "palm_local": R.T @ (d.xpos[self.palm] - p), "obj": p,
                "gaps": gaps}
         if contacts:
-            g1, g2 = d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]
-            on_obj1, on_obj2 = m.geom_bodyid[g1] == self.obj, m.geom_bodyid[g2] == self.obj
-            out["contacts"] = int(np.sum((on_obj1 & self.hand[g2]) | (on_obj2 & self.hand[g1])))
+            out["contacts"] = len(self.touching(qpos))
         return out
+
+    def touching(self, qpos: np.ndarray) -> np.ndarray:
+        """The hand geoms of the contacts between the hand and the object at ``qpos`` (one
+        per contact)."""
+        mj, m, d = self.mujoco, self.m, self.d
+        d.qpos[:] = qpos
+        mj.mj_forward(m, d)
+        g1, g2 = d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]
+        on_obj1, on_obj2 = m.geom_bodyid[g1] == self.obj, m.geom_bodyid[g2] == self.obj
+        return np.r_[g2[on_obj1 & self.hand[g2]], g1[on_obj2 & self.hand[g1]]]
 
 
 def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, held: np.ndarray, *,
@@ -119,6 +135,12 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             continue
         h, t = hold[0], min(hold[0] + offset, valid[-1])
         ref, sim = probe(ref_q[i, t]), probe(sim_q[i, t], contacts=True)
+        first, palm_first = h, False
+        for s in range(h):
+            touch = probe.touching(sim_q[i, s])
+            if touch.size:
+                first, palm_first = s, bool(probe.palm_geoms & set(touch.tolist()))
+                break
         row = {
             "demo": i,
             "lifted": bool(sim_q[i, valid, z].max() - sim_q[i, 0, z] >= lift),
@@ -127,11 +149,14 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             "palm err world (mm)": 1000 * float(np.linalg.norm(sim["palm"] - ref["palm"])),
             "palm err obj frame (mm)": 1000 * float(np.linalg.norm(sim["palm_local"] - ref["palm_local"])),
             "obj shift (mm)": 1000 * float(np.linalg.norm(sim["obj"] - ref["obj"])),
+            "obj moved (mm)": 1000 * float(np.linalg.norm(sim_q[i, t, OBJ_ADR:z + 1] - sim_q[i, 0, OBJ_ADR:z + 1])),
             "finger rmse (deg)": float(np.degrees(np.sqrt(np.mean((sim_q[i, t, 6:30] - ref_q[i, t, 6:30]) ** 2)))),
             "3-tip gap replay (mm)": 1000 * float(np.sort(sim["gaps"])[:3].mean()),
             "3-tip gap ref (mm)": 1000 * float(np.sort(ref["gaps"])[:3].mean()),
             "thumb gap replay (mm)": 1000 * float(sim["gaps"][0]),
             "thumb gap ref (mm)": 1000 * float(ref["gaps"][0]),
+            "first touch (steps before hold)": float(h - first),
+            "palm first (%)": 100.0 * palm_first,
         }
         if row["lifted"]:
             row["outcome"] = "lifted"

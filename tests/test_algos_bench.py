@@ -118,7 +118,7 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     from benchmarks import bench_replay
 
     m = envs.make("relocate-mug").mj_model
-    B, T, z = 3, 40, bench_replay.OBJ_ADR + 2
+    B, T, z = 4, 40, bench_replay.OBJ_ADR + 2
     ref = np.tile(m.qpos0, (B, T, 1))  # the hand at rest above the table, the mug on it
     held = np.zeros((B, T))
     held[:, 10:] = 1.0
@@ -136,19 +136,26 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     tilted = np.zeros(4)
     mujoco.mju_mulQuat(tilted, np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0]), m.qpos0[quat])
     sim[0, 5:, quat] = tilted
+    # over steps 2-4 the replay's mug 3 inside the palm: its first touch, 8 steps before the hold
+    sim[3, 2:5, bench_replay.OBJ_ADR:z + 1] = d.geom_xpos[m.geom("C_palm0").id]
     rows = bench_replay.inspect_demos(m, ref, sim, np.ones((B, T)), held, offset=5)
-    assert [r["demo"] for r in rows] == [0, 1]
-    tipped, lifted = rows
+    assert [r["demo"] for r in rows] == [0, 1, 3]
+    tipped, lifted, touched = rows
+    assert touched["first touch (steps before hold)"] == 8 and touched["palm first (%)"] == 100
     assert tipped["outcome"] == "tipped" and tipped["tilt at hold (deg)"] == pytest.approx(30.0, abs=1e-3)
     assert lifted["outcome"] == "lifted" and lifted["tilt at hold (deg)"] == pytest.approx(0.0, abs=1e-3)
     assert lifted["obj shift (mm)"] == pytest.approx(10.0, abs=1e-3)
+    assert lifted["obj moved (mm)"] == pytest.approx(0.0, abs=1e-6)  # off from the start, not pushed
     assert lifted["palm err world (mm)"] == pytest.approx(0.0, abs=1e-6)  # the same hand...
     assert lifted["palm err obj frame (mm)"] == pytest.approx(10.0, abs=1e-3)  # ...off the moved mug
     assert lifted["hand contacts"] == 0 and lifted["finger rmse (deg)"] == 0.0
+    assert lifted["first touch (steps before hold)"] == 0 and lifted["palm first (%)"] == 0  # never touched
     assert 5.0 < lifted["thumb gap ref (mm)"] < 15.0 and lifted["thumb gap replay (mm)"] != lifted["thumb gap ref (mm)"]
     assert tipped["3-tip gap ref (mm)"] == pytest.approx(50.0) == tipped["thumb gap ref (mm)"]  # far: the reach
     table = bench_replay.summarize(rows)
-    assert list(table) == ["lifted", "tipped", "all"] and table["all"]["demos"] == 2
-    assert table["all"]["obj shift (mm)"] == pytest.approx(0.5 * (lifted["obj shift (mm)"] + tipped["obj shift (mm)"]))
+    assert list(table) == ["lifted", "tipped", "all"] and table["all"]["demos"] == 3
+    assert table["lifted"]["demos"] == 2  # the touched mug 3 was also lifted (into the palm)
+    assert table["tipped"]["obj shift (mm)"] == tipped["obj shift (mm)"]
+    assert table["lifted"]["palm first (%)"] == 50.0
     with pytest.raises(ValueError, match="shapes disagree"):
         bench_replay.inspect_demos(m, ref, sim[:, :-1], np.ones((B, T)), held)
