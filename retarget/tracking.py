@@ -24,8 +24,8 @@ gain is sized from its stiffness under the loop, ``k = gain * kp - bias``, and i
 ``M`` (the mass matrix's diagonal at the model's ``qpos0``) to bring its damping ratio up to
 the target, ``kd = (2 zeta sqrt(k M) - damping) / gain``; the control is held for a control
 period ``T``, over which a velocity feedback is stable only while ``kd gain T < M``, so the
-added damping is capped at ``M / (2 T)`` (the wrist's 0.006 kg m^2 flexion reaches 0.4 of the
-target, the slides all of it). The arm's rotations get none: ARRz is damped enough already,
+added damping is capped at ``M / (2 T)`` (the wrist's 0.006 kg m^2 flexion reaches a damping
+ratio of about 0.4 under the cap, the slides the full target). The arm's rotations get none: ARRz is damped enough already,
 and ARRx and ARRy are coupled to the slides (their inertia with the slides free is 0.024
 kg m^2, not the diagonal's 0.55), so a gain sized on their own inertia made the replay
 unstable (20 bottle demos: arm error 3.6 -> 86 mm).
