@@ -1,9 +1,11 @@
-"""Feedback-corrected actions: the inverse-dynamics actions replayed under a PI tracking loop.
+"""Feedback-corrected actions: the inverse-dynamics actions replayed under a PI tracking loop
+(with a velocity term on the arm's slides and the wrist).
 
 Inverse dynamics gives the controls of the demo's motion in free space; it cannot know the
 contact forces of the grasp, the load of a held object on each joint, or the drift of an
 open-loop replay. Here the env itself replays the demo from its first state with the
-inverse-dynamics actions as feed-forward and a PI correction on the joint-position error,
+inverse-dynamics actions as feed-forward and a PI correction on the joint-position error (with
+a velocity term on the arm's slides and the wrist, below),
 
     ctrl_t = ctrl_ff_t + kp * e_t + kd * (v_ref_{t+1} - v_t) + ki * sum_{s<=t} e_s * dt,
     e_t = q_ref_{t+1} - q_t,
