@@ -15,8 +15,9 @@ while held) -> TSV retargeting (batched Gauss-Newton) -> fingertip snap (the rob
 ~1.2x the human one: fingertips in contact are moved onto the object's collision surface, the
 others kept off it, and the palm and phalanges pushed out of the object and the table; over
 the hold the snapped hand is carried rigidly with the object by the arm and the wrist) ->
-minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques (fingertip grip forces and the held object's weight, the terms inverse dynamics without
-constraints cannot know) -> normalised actions -> a PI-tracked replay in the env (the arm damped) whose applied
+minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques (fingertip grip forces
+and the held object's weight, the terms inverse dynamics without constraints cannot know) ->
+normalised actions -> a PI-tracked replay in the env (the arm damped) whose applied
 controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the
 tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actions). Object
 poses are interpolated to 100 Hz; the relocate target is the hindsight goal (last object
