@@ -85,10 +85,10 @@ class _Probe:
 
     def __call__(self, qpos: np.ndarray, contacts: bool = False) -> dict:
         mj, m, d = self.mujoco, self.m, self.d
-        d.qpos[:] = qpos
         if contacts:
-            mj.mj_forward(m, d)
+            touch = self.touching(qpos)  # leaves ``d`` at ``qpos``, its kinematics done too
         else:
+            d.qpos[:] = qpos
             mj.mj_kinematics(m, d)
         R, p = d.xmat[self.obj].reshape(3, 3), d.xpos[self.obj].copy()
         gaps = np.array([min(mj.mj_geomDistance(m, d, int(a), int(b), self.reach, None)
@@ -96,7 +96,7 @@ class _Probe:
         out = {"palm": d.xpos[self.palm].copy(), "palm_local": R.T @ (d.xpos[self.palm] - p), "obj": p,
                "gaps": gaps}
         if contacts:
-            out["contacts"] = len(self.touching(qpos))
+            out["contacts"] = len(touch)
         return out
 
     def touching(self, qpos: np.ndarray) -> np.ndarray:
