@@ -20,14 +20,22 @@ For each demo, ``--offset`` control steps after its hold begins (the first fully
   moved by ``hold_threshold``, 1.5 cm, when the hold begins: it starts where the object is seen
   to leave its rest);
 - ``obj moved (mm)``: the replayed object's distance from its first position (a push);
-- ``finger rmse (deg)``: the 24 hand joints against the reference;
+- ``finger rmse (deg)``: the 24 hand joints against the reference; ``finger rmse hold (deg)``
+  the same over every fully held step (a finger the object stops off its reference shows here);
 - ``3-tip gap (mm)``: the mean distance from the object of the 3 fingertips nearest to it,
   replay and reference (fingertip capsules against the object's collision geoms, MuJoCo's
   geom distance; negative inside), and the thumb's;
 - ``first touch (steps before hold)``: how long before the hold's first step the replayed hand
   first touches the object (0: not before the hold), and ``palm first (%)`` whether a palm
   geom is among the hand geoms of that first contact (a palm that meets a standing object
-  before the fingers close pushes it).
+  before the fingers close pushes it);
+- ``ref first touch (steps before hold)`` the same for the reference hand, and ``ref deepest
+  before ramp (mm)`` how far the reference hand reaches into the resting object before the
+  ramp into the hold (hold weight 0; MuJoCo's contact depth, 0: never inside): the simulated
+  hand cannot follow a reference through the object, so it pushes the object there.
+
+After the table, the replay's finger error over all demos is split by phase (before the ramp,
+the ramp, the hold): each phase's RMSE and share of the squared error.
 
 Demos fall into four outcomes: ``lifted`` (the replay lifts the object >= ``--lift`` m at
 some step), ``tipped`` (not lifted, tilted more than ``--tipped`` deg at the hold),
@@ -53,7 +61,8 @@ OBJ_ADR = 30  # qpos address of the relocate object's free joint (after the 30 r
 OUTCOMES = ("lifted", "tipped", "no contact", "contact")
 COLUMNS = ("tilt at hold (deg)", "hand contacts", "palm err world (mm)", "palm err obj frame (mm)",
            "obj shift (mm)", "obj moved (mm)", "finger rmse (deg)", "3-tip gap replay (mm)", "3-tip gap ref (mm)",
-           "thumb gap replay (mm)", "thumb gap ref (mm)", "first touch (steps before hold)", "palm first (%)")
+           "thumb gap replay (mm)", "thumb gap ref (mm)", "first touch (steps before hold)", "palm first (%)",
+           "finger rmse hold (deg)", "ref first touch (steps before hold)", "ref deepest before ramp (mm)")
 
 
 def _quat_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -102,12 +111,18 @@ class _Probe:
     def touching(self, qpos: np.ndarray) -> np.ndarray:
         """The hand geoms of the contacts between the hand and the object at ``qpos`` (one
         per contact)."""
+        return self.contacts(qpos)[0]
+
+    def contacts(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(hand geoms [K], distances [K])`` of the contacts between the hand and the
+        object at ``qpos`` (a negative distance is inside)."""
         mj, m, d = self.mujoco, self.m, self.d
         d.qpos[:] = qpos
         mj.mj_forward(m, d)
         g1, g2 = d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]
-        on_obj1, on_obj2 = m.geom_bodyid[g1] == self.obj, m.geom_bodyid[g2] == self.obj
-        return np.r_[g2[on_obj1 & self.hand[g2]], g1[on_obj2 & self.hand[g1]]]
+        dist = d.contact.dist[:d.ncon]
+        on1, on2 = (m.geom_bodyid[g1] == self.obj) & self.hand[g2], (m.geom_bodyid[g2] == self.obj) & self.hand[g1]
+        return np.r_[g2[on1], g1[on2]], np.r_[dist[on1], dist[on2]]
 
 
 def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, held: np.ndarray, *,
@@ -141,6 +156,14 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             if touch.size:
                 first, palm_first = s, bool(probe.palm_geoms & set(touch.tolist()))
                 break
+        ref_first, deepest = h, 0.0
+        for s in range(h):
+            touch, dist = probe.contacts(ref_q[i, s])
+            if touch.size:
+                ref_first = min(ref_first, s)
+                if held[i, s] <= 0:
+                    deepest = max(deepest, -float(dist.min()))
+        on_hold = hold if hold.size else valid
         row = {
             "demo": i,
             "lifted": bool(sim_q[i, valid, z].max() - sim_q[i, 0, z] >= lift),
@@ -157,6 +180,10 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             "thumb gap ref (mm)": 1000 * float(ref["gaps"][0]),
             "first touch (steps before hold)": float(h - first),
             "palm first (%)": 100.0 * palm_first,
+            "finger rmse hold (deg)": float(np.degrees(np.sqrt(np.mean((sim_q[i, on_hold, 6:30]
+                                                                         - ref_q[i, on_hold, 6:30]) ** 2)))),
+            "ref first touch (steps before hold)": float(h - ref_first),
+            "ref deepest before ramp (mm)": 1000 * deepest,
         }
         if row["lifted"]:
             row["outcome"] = "lifted"
@@ -166,6 +193,22 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             row["outcome"] = "no contact" if row["hand contacts"] == 0 else "contact"
         rows.append(row)
     return rows
+
+
+def finger_error_by_phase(ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, held: np.ndarray) -> dict:
+    """``phase -> {steps, rmse (deg), share (%)}`` of the replay's finger error (the 24 hand
+    joints, ``[N, T, nq]`` states as in :func:`inspect_demos`) over the valid steps before the
+    ramp (hold weight 0), in the ramp (between 0 and 1) and in the hold (1); ``share`` is the
+    phase's part of the squared error summed over all of them."""
+    e2 = ((sim_q[..., 6:30] - ref_q[..., 6:30]) ** 2).mean(-1)
+    valid = mask > 0
+    phases = {"before the ramp": valid & (held <= 0), "ramp": valid & (held > 0) & (held < 1),
+              "hold": valid & (held >= 1)}
+    total = max(float(e2[valid].sum()), 1e-30)
+    return {name: {"steps": float(on.sum()),
+                   "rmse (deg)": float(np.degrees(np.sqrt(e2[on].mean()))) if on.any() else 0.0,
+                   "share (%)": 100.0 * float(e2[on].sum()) / total}
+            for name, on in phases.items()}
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -213,7 +256,10 @@ def main(argv=None) -> dict:
     print_rows("outcome", table, ".1f")
     print(f"({len(rows)} demos with a hold of {mask.shape[0]}; inspected {args.offset} steps after the hold "
           f"begins; lifted: >= {args.lift} m; tipped: > {args.tipped} deg at the hold)")
-    return {"rows": rows, "summary": table}
+    print()
+    phases = finger_error_by_phase(ref_q, before, mask, held)
+    print_rows("finger error (all demos)", phases, ".1f")
+    return {"rows": rows, "summary": table, "phases": phases}
 
 
 if __name__ == "__main__":

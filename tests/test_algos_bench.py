@@ -122,6 +122,7 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     ref = np.tile(m.qpos0, (B, T, 1))  # the hand at rest above the table, the mug on it
     held = np.zeros((B, T))
     held[:, 10:] = 1.0
+    held[:, 9] = 0.5  # a one-step ramp
     held[2] = 0.0  # never held: left out
     d = mujoco.MjData(m)
     d.qpos[:] = m.qpos0
@@ -138,6 +139,10 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     sim[0, 5:, quat] = tilted
     # over steps 2-4 the replay's mug 3 inside the palm: its first touch, 8 steps before the hold
     sim[3, 2:5, bench_replay.OBJ_ADR:z + 1] = d.geom_xpos[m.geom("C_palm0").id]
+    # the reference's mug 3 inside the palm over steps 6-7: the reference touches 4 steps before the hold
+    ref[3, 6:8, bench_replay.OBJ_ADR:z + 1] = d.geom_xpos[m.geom("C_palm0").id]
+    sim[0, 10:, 6:30] += 0.01  # the replay's fingers of demo 0 0.01 rad off over the hold...
+    sim[0, 9, 6:30] += 0.02  # ...and 0.02 in the ramp
     rows = bench_replay.inspect_demos(m, ref, sim, np.ones((B, T)), held, offset=5)
     assert [r["demo"] for r in rows] == [0, 1, 3]
     tipped, lifted, touched = rows
@@ -152,6 +157,15 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     assert lifted["first touch (steps before hold)"] == 0 and lifted["palm first (%)"] == 0  # never touched
     assert 5.0 < lifted["thumb gap ref (mm)"] < 15.0 and lifted["thumb gap replay (mm)"] != lifted["thumb gap ref (mm)"]
     assert tipped["3-tip gap ref (mm)"] == pytest.approx(50.0) == tipped["thumb gap ref (mm)"]  # far: the reach
+    assert tipped["finger rmse hold (deg)"] == pytest.approx(np.degrees(0.01), rel=1e-4)
+    assert lifted["finger rmse hold (deg)"] == 0.0
+    assert touched["ref first touch (steps before hold)"] == 4 and touched["ref deepest before ramp (mm)"] > 5.0
+    assert lifted["ref first touch (steps before hold)"] == 0 and lifted["ref deepest before ramp (mm)"] == 0.0
+    phases = bench_replay.finger_error_by_phase(ref, sim, np.ones((B, T)), held)
+    assert [p["steps"] for p in phases.values()] == [67, 3, 90]  # demo 2 all before; 9 + 1 + 30 each
+    assert phases["hold"]["share (%)"] == pytest.approx(100 * 30 / 34, rel=1e-4)  # 30 steps of 0.01^2, 1 of 0.02^2
+    assert phases["ramp"]["rmse (deg)"] == pytest.approx(np.degrees(np.sqrt(4e-4 / 3)), rel=1e-4)
+    assert phases["before the ramp"]["share (%)"] == 0.0
     table = bench_replay.summarize(rows)
     assert list(table) == ["lifted", "tipped", "all"] and table["all"]["demos"] == 3
     assert table["lifted"]["demos"] == 2  # the touched mug 3 was also lifted (into the palm)
