@@ -160,10 +160,9 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
         for s in range(h):
             touch, dist = probe.contacts(ref_q[i, s])
             if touch.size:
-                ref_first = min(ref_first, s)
+                ref_first = min(ref_first, s)  # the first s that touches
                 if held[i, s] <= 0:
                     deepest = max(deepest, -float(dist.min()))
-        on_hold = hold if hold.size else valid
         row = {
             "demo": i,
             "lifted": bool(sim_q[i, valid, z].max() - sim_q[i, 0, z] >= lift),
@@ -180,8 +179,8 @@ def inspect_demos(m, ref_q: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, hel
             "thumb gap ref (mm)": 1000 * float(ref["gaps"][0]),
             "first touch (steps before hold)": float(h - first),
             "palm first (%)": 100.0 * palm_first,
-            "finger rmse hold (deg)": float(np.degrees(np.sqrt(np.mean((sim_q[i, on_hold, 6:30]
-                                                                         - ref_q[i, on_hold, 6:30]) ** 2)))),
+            "finger rmse hold (deg)": float(np.degrees(np.sqrt(np.mean((sim_q[i, hold, 6:30]
+                                                                         - ref_q[i, hold, 6:30]) ** 2)))),
             "ref first touch (steps before hold)": float(h - ref_first),
             "ref deepest before ramp (mm)": 1000 * deepest,
         }
