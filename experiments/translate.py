@@ -19,7 +19,9 @@ minimum-jerk spline at 100 Hz -> inverse dynamics -> contact torques (fingertip 
 and the held object's weight, the terms inverse dynamics without constraints cannot know) ->
 normalised actions -> a PI-tracked replay in the env (the arm damped) whose applied
 controls become the actions (``retarget.tracking``: the open-loop replay then reproduces the
-tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actions). Object
+tracked motion exactly; ``track.enabled=false`` keeps the inverse-dynamics actions; each demo
+is tracked with ``track.retries`` too and keeps the replay that tracks its fingers best
+without losing the first gain set's lift or success, :func:`track_with_retries`). Object
 poses are interpolated to 100 Hz; the relocate target is the hindsight goal (last object
 position). ``grasp.*`` settings switch the object-aware steps off (``grasp.stabilize=false
 grasp.snap=false grasp.grip_force=0 grasp.carry_weight=false track.enabled=false`` is the plain
@@ -1265,13 +1267,16 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     from retarget import tracking
 
     mocap = targets[:, None, :].astype(np.float32)
+    tinfo: dict = {}
+    t_track = time.perf_counter()
     if cfg.track is not None and cfg.track.enabled:
-        out_a, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt=dt)
+        out_a, sim_q, tinfo = track_with_retries(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt, obj_adr)
         clip_fraction = tinfo["clipped_action_fraction"]
         out_q = _simulated_extra_bodies(env, out_q, sim_q, obj_adr)
     elif cfg.states == "replay":
         _, sim_q, tinfo = tracking.track_actions(env, out_q, out_v, out_a, out_mask, mocap, tracking.OPEN_LOOP,
                                                  dt=dt)
+    t_track = time.perf_counter() - t_track
     ref_q, ref_v = out_q, out_v
     if cfg.states == "replay":
         # state t + 1 is the one after action t (the replay's sim_q[t])
@@ -1290,7 +1295,9 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         "limit_hit_fraction": float(np.mean(np.asarray(solve_info.limit_hits)[mask > 0] > 0)),
         "clipped_action_fraction": clip_fraction,
         "contact_fingers_mean": float(contacts.sum(1).mean()),
-        "retarget_seconds": t_retarget, "snap_seconds": t_snap, "total_seconds": time.perf_counter() - t0,
+        # demos per tracking gain set kept (the configured gains, then track.retries)
+        "tracking_gain_sets": [int(c) for c in tinfo["gain_set_counts"]] if "gain_set_counts" in tinfo else [],
+        "retarget_seconds": t_retarget, "snap_seconds": t_snap, "tracking_seconds": t_track, "total_seconds": time.perf_counter() - t0,
     }
     # the gates compare the replay with the reference motion, whichever states the dataset holds
     reference = dict(dataset, qpos=ref_q, qvel=ref_v)
@@ -1375,6 +1382,38 @@ def _obs_reward(env):
     return jax.jit(jax.vmap(one))
 
 
+def replay_outcomes(env, qpos: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, target: np.ndarray,
+                    obj_adr: int = 30) -> dict:
+    """Per demo, how a replay went against its demo states.
+
+    Args:
+      qpos: ``[N, H, nq]`` demo states; ``sim_q [N, H, nq]`` the replay's state after each
+        action (``sim_q[:, t]`` is compared with ``qpos[:, t + 1]``); ``mask [N, H]``;
+        ``target [N, 3]`` the episode's mocap marker.
+
+    Returns:
+      ``[N]`` arrays: ``finger_sq`` (the sum over valid steps of the mean squared finger-joint
+      error), ``arm_sum`` (the sum of the largest arm-slide error), ``steps`` (valid steps
+      compared), ``finger_rmse`` (rad), ``lifted`` (the object rose by >= 2 cm), ``success``
+      (the env's, at the last valid state) and, where the env has one, ``score``.
+    """
+    ref, sim, m = qpos[:, 1:], sim_q[:, :-1], mask[:, 1:] > 0
+    finger_sq = np.where(m, ((sim[..., 6:30] - ref[..., 6:30]) ** 2).mean(-1), 0.0).sum(1)
+    arm_sum = np.where(m, np.abs(sim[..., :3] - ref[..., :3]).max(-1), 0.0).sum(1)
+    steps = m.sum(1)
+    z = obj_adr + 2
+    lifted = (np.where(m, sim[..., z], -np.inf).max(1) - qpos[:, 0, z]) >= 0.02
+    last = np.maximum(mask.sum(1).astype(int) - 2, 0)  # the state after the last valid action
+    final = sim_q[np.arange(len(qpos)), last]
+    metrics = _final_metrics(env)(jnp.asarray(final), jnp.asarray(target[:, None, :]))
+    out = {"finger_sq": finger_sq, "arm_sum": arm_sum, "steps": steps,
+           "finger_rmse": np.sqrt(finger_sq / np.maximum(steps, 1)), "lifted": lifted,
+           "success": np.asarray(metrics["success"]) > 0.5}
+    if "score" in metrics:
+        out["score"] = np.asarray(metrics["score"])
+    return out
+
+
 def replay_report(env, dataset: dict, obj_adr: int = 30, per_demo: bool = False) -> dict:
     """Open-loop replay of the estimated actions from each demo's first state.
 
@@ -1387,23 +1426,66 @@ def replay_report(env, dataset: dict, obj_adr: int = 30, per_demo: bool = False)
 
     q, a, mask, target = (dataset[k] for k in ("qpos", "actions", "mask", "target"))
     sim_q = tracking.replay(env, q, dataset["qvel"], a, mask, target[:, None, :])
-    # sim_q[t] is the state after action t: compare with the demo state t + 1
-    ref, sim, m = q[:, 1:], sim_q[:, :-1], mask[:, 1:] > 0
-    finger = np.sqrt(((sim[..., 6:30] - ref[..., 6:30]) ** 2)[m].mean())
-    arm = np.abs(sim[..., :3] - ref[..., :3])[m].max(-1).mean()
-    z = obj_adr + 2
-    lifted = (np.where(m, sim[..., z], -np.inf).max(1) - q[:, 0, z]) >= 0.02
-    last = np.maximum(mask.sum(1).astype(int) - 2, 0)  # the state after the last valid action
-    final = sim_q[np.arange(len(q)), last]
-    metrics = _final_metrics(env)(jnp.asarray(final), jnp.asarray(target[:, None, :]))
-    out = {"replay_finger_rmse_rad": float(finger), "replay_arm_error_m": float(arm),
-           "replay_lift_fraction": float(lifted.mean()),
-           "replay_success": float(np.mean(np.asarray(metrics["success"])))}
-    if "score" in metrics:
-        out["replay_score"] = float(np.mean(np.asarray(metrics["score"])))
+    o = replay_outcomes(env, q, sim_q, mask, target, obj_adr)
+    steps = max(o["steps"].sum(), 1)
+    out = {"replay_finger_rmse_rad": float(np.sqrt(o["finger_sq"].sum() / steps)),
+           "replay_arm_error_m": float(o["arm_sum"].sum() / steps),
+           "replay_lift_fraction": float(o["lifted"].mean()),
+           "replay_success": float(o["success"].mean())}
+    if "score" in o:
+        out["replay_score"] = float(np.mean(o["score"]))
     if per_demo:
-        out.update(replay_lifted=lifted, replay_succeeded=np.asarray(metrics["success"]) > 0.5)
+        out.update(replay_lifted=o["lifted"], replay_succeeded=o["success"])
     return out
+
+
+def choose_gain_sets(finger_rmse: np.ndarray, lifted: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """Per demo, the gain set whose replay it keeps (``retarget.tracking.TrackConfig.retries``).
+
+    Args:
+      finger_rmse, lifted, success: ``[K, N]`` each: the replay of demo n under gain set k
+        (set 0: the configured gains).
+
+    Returns:
+      ``[N]`` int: the set with the lowest finger RMSE among those whose replay lifts and
+      succeeds wherever set 0's does (set 0 always qualifies), so a retry never costs a demo
+      its lift or its success.
+    """
+    ok = (lifted >= lifted[:1]) & (success >= success[:1])
+    return np.where(ok, finger_rmse, np.inf).argmin(0)
+
+
+def track_with_retries(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: np.ndarray,
+                       mocap: np.ndarray, cfg, dt: float, obj_adr: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`retarget.tracking.track_actions` under each of ``tracking.gain_sets(cfg)``, every
+    demo keeping the replay :func:`choose_gain_sets` picks (the arguments and the returns are
+    ``track_actions``'s; ``info`` adds ``gain_set [N]``, the set each demo kept, and
+    ``gain_set_counts [K]``)."""
+    from retarget import tracking
+
+    sets = tracking.gain_sets(cfg)
+    a, sim_q, info = tracking.track_actions(env, qpos, qvel, actions, mask, mocap, sets[0], dt=dt)
+    a, sim_q, sim_v = np.array(a), np.array(sim_q), np.array(info["qvel"])  # writable: the retries fill rows
+    choice = np.zeros(len(qpos), int)
+    if len(sets) > 1:
+        o = replay_outcomes(env, qpos, sim_q, mask, mocap[:, 0], obj_adr)
+        retry = np.flatnonzero(o["finger_rmse"] > cfg.retry_above)
+        if retry.size:
+            tried = [(a[retry], sim_q[retry], sim_v[retry], o["finger_rmse"][retry], o["lifted"][retry],
+                      o["success"][retry])]
+            sub = (qpos[retry], qvel[retry], actions[retry], mask[retry], mocap[retry])
+            for s in sets[1:]:
+                a_k, q_k, info_k = tracking.track_actions(env, *sub, s, dt=dt)
+                o_k = replay_outcomes(env, sub[0], q_k, sub[3], sub[4][:, 0], obj_adr)
+                tried.append((a_k, q_k, info_k["qvel"], o_k["finger_rmse"], o_k["lifted"], o_k["success"]))
+            pick = choose_gain_sets(*(np.stack([t[j] for t in tried]) for j in (3, 4, 5)))
+            for k in range(1, len(sets)):
+                rows = pick == k
+                a[retry[rows]], sim_q[retry[rows]], sim_v[retry[rows]] = (x[rows] for x in tried[k][:3])
+            choice[retry] = pick
+    info = {"qvel": sim_v, "clipped_action_fraction": tracking.clipped_fraction(a, mask), "gain_set": choice,
+            "gain_set_counts": np.bincount(choice, minlength=len(sets))}
+    return a, sim_q, info
 
 
 @functools.lru_cache(maxsize=8)
@@ -1482,6 +1564,7 @@ def format_summary(summary: dict) -> str:
         ("frames with a joint at a limit", f"{100 * summary['limit_hit_fraction']:.1f} %"),
         ("clipped actions", f"{100 * summary['clipped_action_fraction']:.2f} %"),
         ("fingers in contact per grasp", f"{summary['contact_fingers_mean']:.1f}"),
+        ("demos per tracking gain set", " / ".join(map(str, summary.get("tracking_gain_sets", []))) or "-"),
         ("replay finger RMSE (rad)", f"{summary['replay_finger_rmse_rad']:.3f}"),
         ("replay arm error (m)", f"{summary['replay_arm_error_m']:.4f}"),
         ("replay lifts object >= 2 cm", f"{100 * summary['replay_lift_fraction']:.0f} %"),

@@ -69,6 +69,18 @@ class TrackConfig:
         0.14-0.20 rad off their reference (BENCHMARKS.md, "validation gates").
       integral_limit: bound of each joint's integral term (control units): keeps a joint
         that cannot follow (a finger stopped by the object) from winding up.
+      retries: more gain sets, each ``(arm_damping_ratio, hand_kp, hand_ki)`` (the other
+        settings as above), that every demo is tracked with as well: a replay in contact is
+        chaotic, and which gains track a given demo best varies from demo to demo (a finger
+        that pushes the resting object before the grasp leaves it elsewhere in the hand).
+        ``experiments.translate`` keeps, per demo, the set whose replay tracks the fingers
+        best among those whose replay lifts and succeeds wherever the first set's does
+        (:func:`gain_sets`; ``()``: the first set alone). Each set costs one more tracked
+        replay. With the two defaults (100 demos per object, finger RMSE / lift / success):
+        the clamp 0.059 / 55 % / 19 % -> 0.047 / 62 % / 25 %, the mug 0.046 / 76 % / 61 % ->
+        0.039 / 80 % / 67 % (BENCHMARKS.md, "validation gates").
+      retry_above: a demo is tracked with the ``retries`` only where the first set's replay
+        has a finger RMSE above this (rad; 0: every demo).
     """
 
     enabled: bool = True
@@ -78,13 +90,30 @@ class TrackConfig:
     hand_kp: float = 2.0
     hand_ki: float = 5.0
     integral_limit: float = 1.0
+    retries: tuple[tuple[float, float, float], ...] = ((0.9, 4.0, 10.0), (0.0, 4.0, 10.0))
+    retry_above: float = 0.0
 
     def __post_init__(self):
-        if min(self.arm_kp, self.arm_ki, self.arm_damping_ratio, self.hand_kp, self.hand_ki, self.integral_limit) < 0:
-            raise ValueError(f"tracking gains and integral_limit must be >= 0, got {self}")
+        if min(self.arm_kp, self.arm_ki, self.arm_damping_ratio, self.hand_kp, self.hand_ki, self.integral_limit,
+               self.retry_above) < 0:
+            raise ValueError(f"tracking gains, integral_limit and retry_above must be >= 0, got {self}")
+        for r in self.retries:
+            if len(r) != 3 or min(r) < 0:
+                raise ValueError(f"each of track.retries is (arm_damping_ratio, hand_kp, hand_ki), all >= 0; "
+                                 f"got {r!r} in {self.retries!r}")
 
 
-OPEN_LOOP = TrackConfig(enabled=False, arm_kp=0.0, arm_ki=0.0, arm_damping_ratio=0.0, hand_kp=0.0, hand_ki=0.0)  # zero gains: a plain replay
+def gain_sets(cfg: TrackConfig) -> list[TrackConfig]:
+    """The gain sets a demo is tracked with: ``cfg`` itself, then one per ``cfg.retries``
+    (``[]`` where the tracking is off)."""
+    if not cfg.enabled:
+        return []
+    return [cfg] + [dataclasses.replace(cfg, arm_damping_ratio=z, hand_kp=p, hand_ki=i, retries=())
+                    for z, p, i in cfg.retries]
+
+
+OPEN_LOOP = TrackConfig(enabled=False, arm_kp=0.0, arm_ki=0.0, arm_damping_ratio=0.0, hand_kp=0.0, hand_ki=0.0,
+                        retries=())  # zero gains: a plain replay
 
 
 def _gains(cfg: TrackConfig, m, nu: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -158,11 +187,15 @@ def track_actions(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, 
         jnp.asarray(ref_next), jnp.asarray(vel_next), jnp.asarray(step_mask), kp, ki, kd, half, jnp.float32(dt),
         jnp.float32(cfg.integral_limit))
     applied = np.asarray(applied)
-    valid = mask > 0
-    at_bound = (np.abs(applied) >= 1.0 - 1e-6) & valid[..., None]
-    info = {"clipped_action_fraction": float(at_bound.sum() / max(valid.sum() * nu, 1)),
-            "qvel": np.asarray(sim_v)}
+    info = {"clipped_action_fraction": clipped_fraction(applied, mask), "qvel": np.asarray(sim_v)}
     return applied, np.asarray(sim_q), info
+
+
+def clipped_fraction(actions: np.ndarray, mask: np.ndarray) -> float:
+    """Fraction of the valid entries of ``actions [N, H, nu]`` (``mask [N, H]``) at the bounds."""
+    valid = mask > 0
+    at_bound = (np.abs(actions) >= 1.0 - 1e-6) & valid[..., None]
+    return float(at_bound.sum() / max(valid.sum() * actions.shape[-1], 1))
 
 
 def replay(env, qpos: np.ndarray, qvel: np.ndarray, actions: np.ndarray, mask: np.ndarray,

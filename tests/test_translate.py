@@ -56,18 +56,18 @@ def test_synthetic_demos_pass_the_gates(obj):
     assert s["replay_lift_fraction"] >= GATES["lift"][obj], s
 
 
-# What the translation reaches on 3 demos (measured: finger RMSE mug 0.045, can 0.061, mustard
-# 0.036, sugar box 0.047, clamp 0.043 rad; arm error 0.41-0.76 cm), with margin. The fingertip
+# What the translation reaches on 3 demos (measured: finger RMSE mug 0.036, can 0.055, mustard
+# 0.028, sugar box 0.042, clamp 0.036 rad; arm error 0.40-0.86 cm), with margin. The fingertip
 # check measures the distal capsules against the object's collision geoms: hold frames passing
 # 1.0 on all five, deepest capsule 0.3-2.0 mm, so the translation's 5 mm gate is the bound here
-# on every object (BENCHMARKS.md has the 100-demo figures: deepest 1.4-3.6 mm).
-# Of these 3 demos the replays lift the box, the can and the clamp twice each, the mug and the
+# on every object (BENCHMARKS.md has the 100-demo figures: deepest 1.4-3.1 mm).
+# Of these 3 demos the replays lift the box, the can, the clamp and the mug twice each, the
 # bottle once. The contact-rich replays amplify float-level differences of the compiled code (a
 # clamp replay once lifted it by 1.9 cm on one of our CPUs and by just over 2 cm on another), so
 # the lift gate here is one lift in three on the mug, the can and the clamp; the 100-demo rates
-# are 50-77 % on all five. The finger RMSE of 3 demos can be one grip's: the can's 0.061 is
-# mostly one replay's (0.093; the others 0.039 and 0.033), which grips the can tilted 25 deg off
-# its reference pose (the can's 100-demo figure is 0.045).
+# are 50-80 % on all five. The finger RMSE of 3 demos can be one grip's: the can's is mostly
+# one replay's, which grips the can tilted off its reference pose (the can's 100-demo figure is
+# 0.037).
 GATES = {
     # the sugar box's 3 demos read 0.021 on one of our CPUs and 0.054 on another, with the same
     # code (834285f and after); its 100-demo figure is 0.043 against the translation's 0.05 gate
@@ -270,6 +270,62 @@ def test_tracked_actions_replay_the_tracked_motion():
     valid = mask[:, 1:] > 0
     slide_err = lambda sim: np.abs(sim[:, :-1, :3] - q[:, 1:, :3])[valid].mean()
     assert slide_err(tracked_q) < 0.8 * slide_err(undamped_q), (slide_err(tracked_q), slide_err(undamped_q))
+
+
+def test_gain_set_retries_keep_each_demos_best_replay():
+    """Every demo is also tracked with ``track.retries``; it keeps the replay that tracks its
+    fingers best without losing the first set's lift or success, and the kept actions replay
+    it open loop."""
+    from experiments import translate as tr
+    from retarget import tracking
+
+    env, plain_ds, _ = _translate("mug", ("track.enabled=false",))
+    q, v, a, mask = (plain_ds[k] for k in ("qpos", "qvel", "actions", "mask"))
+    mocap = plain_ds["target"][:, None, :]
+    cfg = tracking.TrackConfig()
+    sets = tracking.gain_sets(cfg)
+    assert len(sets) == 1 + len(cfg.retries) >= 2 and all(s.retries == () for s in sets[1:])
+    assert tracking.gain_sets(tracking.TrackConfig(enabled=False)) == []
+    actions, sim_q, info = tr.track_with_retries(env, q, v, a, mask, mocap, cfg, 0.01, 30)
+    first_a, first_q, _ = tracking.track_actions(env, q, v, a, mask, mocap, sets[0])
+    kept = tr.replay_outcomes(env, q, sim_q, mask, plain_ds["target"])
+    first = tr.replay_outcomes(env, q, first_q, mask, plain_ds["target"])
+    assert (kept["finger_rmse"] <= first["finger_rmse"] + 1e-9).all(), (kept["finger_rmse"], first["finger_rmse"])
+    assert (kept["lifted"] >= first["lifted"]).all() and (kept["success"] >= first["success"]).all()
+    assert info["gain_set_counts"].sum() == len(q) and info["gain_set"].shape == (len(q),)
+    for n, k in enumerate(info["gain_set"]):
+        if k == 0:
+            np.testing.assert_array_equal(actions[n], first_a[n])
+    np.testing.assert_array_equal(tracking.replay(env, q, v, actions, mask, mocap), sim_q)
+    # retry_above: demos the first set already tracks within it are not retried
+    _, _, only_first = tr.track_with_retries(env, q, v, a, mask, mocap,
+                                             tracking.TrackConfig(retry_above=10.0), 0.01, 30)
+    assert (only_first["gain_set"] == 0).all()
+
+
+def test_choose_gain_sets_never_trades_a_lift_or_a_success():
+    from experiments import translate as tr
+
+    rmse = np.array([[0.05, 0.05, 0.05, 0.05], [0.03, 0.03, 0.03, 0.09], [0.04, 0.02, 0.06, 0.01]])
+    lifted = np.array([[1, 0, 1, 1], [1, 1, 0, 1], [1, 1, 1, 1]], bool)
+    success = np.array([[1, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0, 1]], bool)
+    # demo 0: set 1 would lose the success; demo 1: the lowest RMSE; demo 2: set 1 loses the lift,
+    # set 2 tracks worse; demo 3: set 2 tracks best and keeps the lift
+    np.testing.assert_array_equal(tr.choose_gain_sets(rmse, lifted, success), [2, 2, 0, 2])
+    np.testing.assert_array_equal(tr.choose_gain_sets(rmse[:1], lifted[:1], success[:1]), [0, 0, 0, 0])
+
+
+def test_track_config_retries_are_checked():
+    from dexmv_jax import config as config_lib
+    from experiments import translate as tr
+
+    assert config_lib.apply_overrides(tr.default_config(), ["track.retries=()"]).track.retries == ()
+    cfg = config_lib.apply_overrides(tr.default_config(), ["track.retries=((0.5,3,7.5),)"])
+    assert cfg.track.retries == ((0.5, 3.0, 7.5),)
+    with pytest.raises(ValueError, match=r"\(arm_damping_ratio, hand_kp, hand_ki\), all >= 0"):
+        config_lib.apply_overrides(tr.default_config(), ["track.retries=((0.5,-3,7.5),)"])
+    with pytest.raises(ValueError, match="retry_above"):
+        config_lib.apply_overrides(tr.default_config(), ["track.retry_above=-1"])
 
 
 def test_horizon_rule_keeps_the_tail():
