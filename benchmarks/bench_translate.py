@@ -42,7 +42,8 @@ def main(argv=None) -> list[dict]:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"\ntranslation of {args.num} synthetic demos per object ({os.cpu_count()} CPUs, load {load:.1f}"
           + (f"; {' '.join(args.overrides)}" if args.overrides else "") + ")")
-    print("| object | call | total s | retarget s | snap + clearing s | tracked replays s | actions, obs s | snap share |")
+    print("| object | call | total s | retarget s | snap + clearing s | tracked replays s | actions, obs s "
+          "| snap share |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['obj']} | {r['call']} | {r['total']:.1f} | {r['retarget']:.1f} | {r['snap']:.1f} | "

@@ -1297,7 +1297,8 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
         "contact_fingers_mean": float(contacts.sum(1).mean()),
         # demos per tracking gain set kept (the configured gains, then track.retries)
         "tracking_gain_sets": [int(c) for c in tinfo["gain_set_counts"]] if "gain_set_counts" in tinfo else [],
-        "retarget_seconds": t_retarget, "snap_seconds": t_snap, "tracking_seconds": t_track, "total_seconds": time.perf_counter() - t0,
+        "retarget_seconds": t_retarget, "snap_seconds": t_snap, "tracking_seconds": t_track,
+        "total_seconds": time.perf_counter() - t0,
     }
     # the gates compare the replay with the reference motion, whichever states the dataset holds
     reference = dict(dataset, qpos=ref_q, qvel=ref_v)
