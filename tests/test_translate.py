@@ -65,12 +65,12 @@ def test_synthetic_demos_pass_the_gates(obj):
 # bottle once. The contact-rich replays amplify float-level differences of the compiled code (a
 # clamp replay once lifted it by 1.9 cm on one of our CPUs and by just over 2 cm on another), so
 # the lift gate here is one lift in three on the mug, the can and the clamp; the 100-demo rates
-# are 50-80 % on all five. The finger RMSE of 3 demos can be one grip's: the can's is mostly
+# are 51-80 % on all five. The finger RMSE of 3 demos can be one grip's: the can's is mostly
 # one replay's, which grips the can tilted off its reference pose (the can's 100-demo figure is
 # 0.037).
 GATES = {
     # the sugar box's 3 demos read 0.021 on one of our CPUs and 0.054 on another, with the same
-    # code (834285f and after); its 100-demo figure is 0.043 against the translation's 0.05 gate
+    # code (834285f and after); its 100-demo figure is 0.035 against the translation's 0.05 gate
     "finger_rmse": {"mug": 0.06, "tomato_soup_can": 0.075, "mustard_bottle": 0.05, "sugar_box": 0.065,
                     "large_clamp": 0.10},
     "arm_error": 0.012,
