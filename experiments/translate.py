@@ -1268,6 +1268,7 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
 
     mocap = targets[:, None, :].astype(np.float32)
     tinfo: dict = {}
+    sim_q = None  # the open-loop replay of the dataset's actions, where one is run here
     t_track = time.perf_counter()
     if cfg.track is not None and cfg.track.enabled:
         out_a, sim_q, tinfo = track_with_retries(env, out_q, out_v, out_a, out_mask, mocap, cfg.track, dt, obj_adr)
@@ -1302,7 +1303,7 @@ def translate(task: str, obj: str | None, source: str, *, env=None, num: int = 1
     }
     # the gates compare the replay with the reference motion, whichever states the dataset holds
     reference = dict(dataset, qpos=ref_q, qvel=ref_v)
-    replayed = replay_report(env, reference, obj_adr, per_demo=True)
+    replayed = replay_report(env, reference, obj_adr, per_demo=True, sim_q=sim_q)
     outcome = {"lifted": replayed.pop("replay_lifted"), "success": replayed.pop("replay_succeeded")}
     summary.update(replayed)
     summary.update(contact_report(env, obj, reference, rules.object_body, obj_adr))
@@ -1415,18 +1416,25 @@ def replay_outcomes(env, qpos: np.ndarray, sim_q: np.ndarray, mask: np.ndarray, 
     return out
 
 
-def replay_report(env, dataset: dict, obj_adr: int = 30, per_demo: bool = False) -> dict:
+def replay_report(env, dataset: dict, obj_adr: int = 30, per_demo: bool = False,
+                  sim_q: np.ndarray | None = None) -> dict:
     """Open-loop replay of the estimated actions from each demo's first state.
 
     Reports the finger-joint RMSE and arm position error against the demo states, the
     fraction of replays that lift the object by >= 2 cm, and the env's ``success`` and
     ``score`` (its task metric; relocate has none) at each replay's last valid state;
     ``per_demo`` adds ``replay_lifted`` and ``replay_succeeded`` (``[N]`` bool) of each demo.
+    ``sim_q [N, H, nq]``, when given, is that replay already run (the tracked replay whose
+    actions the dataset holds: the simulator is deterministic, so replaying them again gives
+    the same states), and is not run again.
     """
     from retarget import tracking
 
     q, a, mask, target = (dataset[k] for k in ("qpos", "actions", "mask", "target"))
-    sim_q = tracking.replay(env, q, dataset["qvel"], a, mask, target[:, None, :])
+    if sim_q is None:
+        sim_q = tracking.replay(env, q, dataset["qvel"], a, mask, target[:, None, :])
+    elif sim_q.shape != q.shape:
+        raise ValueError(f"sim_q has shape {sim_q.shape}; expected the demo states' {q.shape}")
     o = replay_outcomes(env, q, sim_q, mask, target, obj_adr)
     steps = max(o["steps"].sum(), 1)
     out = {"replay_finger_rmse_rad": float(np.sqrt(o["finger_sq"].sum() / steps)),

@@ -248,9 +248,14 @@ def test_tracked_actions_replay_the_tracked_motion():
     inverse dynamics alone."""
     from retarget import tracking
 
-    env, _, tracked = _translate("mug")
+    from experiments import translate as tr
+
+    env, tracked_ds, tracked = _translate("mug")
     _, plain_ds, plain = _translate("mug", ("track.enabled=false",))
     assert tracked["replay_finger_rmse_rad"] < 0.7 * plain["replay_finger_rmse_rad"], (tracked, plain)
+    # the summary's gate figures reuse the tracked replay; replaying the dataset anew agrees
+    fresh = tr.replay_report(env, tracked_ds)
+    assert fresh == {k: tracked[k] for k in fresh}, (fresh, tracked)
     q, v, a, mask = (plain_ds[k] for k in ("qpos", "qvel", "actions", "mask"))
     mocap = plain_ds["target"][:, None, :]
     actions, tracked_q, info = tracking.track_actions(env, q, v, a, mask, mocap)
