@@ -80,7 +80,9 @@ class TrackConfig:
         the clamp 0.059 / 55 % / 19 % -> 0.047 / 62 % / 25 %, the mug 0.046 / 76 % / 61 % ->
         0.039 / 80 % / 67 % (BENCHMARKS.md, "validation gates").
       retry_above: a demo is tracked with the ``retries`` only where the first set's replay
-        has a finger RMSE above this (rad; 0: every demo).
+        has a finger RMSE above this (rad; 0: every demo). 0.04 retries 30-53 % of the
+        relocate demos, making a 100-demo mug translation 1.25x faster, with the finger RMSE
+        0.002-0.004 rad higher (BENCHMARKS.md, "validation gates").
     """
 
     enabled: bool = True
