@@ -173,3 +173,49 @@ def test_bench_replay_measures_the_replay_against_its_reference():
     assert table["lifted"]["palm first (%)"] == 50.0
     with pytest.raises(ValueError, match="shapes disagree"):
         bench_replay.inspect_demos(m, ref, sim[:, :-1], np.ones((B, T)), held)
+
+
+def _carry_dataset(targets: np.ndarray, shake: float, T: int = 60) -> dict:
+    """Relocate-layout demo arrays: each object rests for 10 steps, rises 5 cm, then moves on a
+    straight line to its target (with ``shake`` m of step-to-step jitter while held)."""
+    from benchmarks import bench_demo_stats as bds
+
+    n = len(targets)
+    rng = np.random.default_rng(1)
+    start = np.array([-0.06, 0.0, 0.03])
+    s = np.clip((np.arange(T) - 10) / 40.0, 0.0, 1.0)[None, :, None]
+    obj = start + s * (targets[:, None] - start)
+    obj = obj + (s > 0) * shake * rng.normal(size=obj.shape)
+    qpos = np.zeros((n, T, bds.OBJ_ADR + 7))
+    qpos[:, :, bds.OBJ_ADR:bds.OBJ_ADR + 3] = obj
+    obs = np.zeros((n, T, 39))
+    obs[:, :, 30:33] = 0.05  # palm - obj constant: the palm carries the object rigidly
+    held = np.broadcast_to((s[..., 0] > 0).astype(float), (n, T))
+    return {"qpos": qpos, "observations": obs, "actions": np.full((n, T, 30), 0.5),
+            "rewards": np.ones((n, T)), "mask": np.ones((n, T)), "held": held, "target": targets}
+
+
+def test_bench_demo_stats_measures_the_carry():
+    from benchmarks import bench_demo_stats as bds
+
+    rng = np.random.default_rng(0)
+    targets = rng.uniform([-0.3, -0.15, 0.15], [0.1, 0.15, 0.25], (8, 3))
+    smooth = bds.demo_stats(_carry_dataset(targets, 0.0))
+    shaky = bds.demo_stats(_carry_dataset(targets, 0.003))
+    straight = np.linalg.norm(targets - [-0.06, 0.0, 0.03], axis=-1)
+    assert smooth["demos"] == 8 and smooth["return"] == 60.0 and smooth["final dist (m)"] < 1e-9
+    assert smooth["slope x"] == pytest.approx(1.0) and smooth["slope y"] == pytest.approx(1.0)
+    assert smooth["in-hand step (mm)"] == 0.0 and smooth["arm action"] == 0.5
+    # the lifted part of a straight carry is shorter than the whole line; a shaken one is longer
+    assert smooth["lifted path (m)"] < straight.mean() < shaky["lifted path (m)"]
+    assert shaky["peak speed (m/s)"] > smooth["peak speed (m/s)"]
+    assert 10 < smooth["first lift"] < smooth["first near"] <= 50
+
+
+def test_bench_demo_stats_refuses_a_file_without_the_translation_fields(tmp_path):
+    from benchmarks import bench_demo_stats as bds
+
+    path = tmp_path / "demos.npz"
+    np.savez(path, observations=np.zeros((2, 5, 39)), actions=np.zeros((2, 5, 30)), mask=np.ones((2, 5)))
+    with pytest.raises(ValueError, match=r"lacks \['qpos', 'rewards', 'held', 'target'\]"):
+        bds.load(str(path))
