@@ -22,7 +22,10 @@ def test_bench_train_prints_throughput_table(tmp_path, capsys):
     assert "| env | algo | traj x T |" in table and "| toy-pointmass | dapg | 8 x 50 |" in table
     assert [r["algo"] for r in rows] == ["dapg"]
     for r in rows:
-        assert r["env_steps_per_s"] > 0 and r["physics_steps_per_s"] >= r["env_steps_per_s"]
+        # the rates come from the timed calls; physics alone against the whole iteration is not
+        # compared, since two single timed calls on a loaded machine can come out either way
+        assert r["env_steps_per_s"] == pytest.approx(8 * 50 / r["iteration_s"])
+        assert r["env_steps_per_s"] > 0 and r["physics_steps_per_s"] > 0
         assert 0.0 <= r["physics_share"] and 0.0 <= r["update_share"] <= 1.0
     assert json.loads(out.read_text()) == rows
 
