@@ -31,9 +31,8 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 import numpy as np  # noqa: E402
 
-from benchmarks import print_rows  # noqa: E402
+from benchmarks import OBJ_ADR, load_dataset, print_rows  # noqa: E402
 
-OBJ_ADR = 30  # the object's free joint position in the relocate scene's qpos
 LIFT = 0.02  # m above the start: lifted
 NEAR = 0.1  # m from the target: the success radius
 CONTROL_HZ = 100.0
@@ -51,7 +50,7 @@ def demo_stats(data: dict) -> dict:
     q, obs, act = (np.asarray(data[k], np.float64) for k in ("qpos", "observations", "actions"))
     rew, held, target = (np.asarray(data[k], np.float64) for k in ("rewards", "held", "target"))
     valid = np.asarray(data["mask"]) > 0
-    n, t = valid.shape
+    n = valid.shape[0]
     last = valid.sum(1).astype(int) - 1
     if (last < 1).any():
         raise ValueError(f"demo {int(np.flatnonzero(last < 1)[0])} has fewer than 2 valid steps")
@@ -84,13 +83,7 @@ def demo_stats(data: dict) -> dict:
 def load(path: str) -> dict:
     """The arrays :func:`demo_stats` needs from a robot-demo ``.npz``; a file without them is
     refused with the keys it lacks."""
-    need = ("qpos", "observations", "actions", "rewards", "mask", "held", "target")
-    with np.load(path, allow_pickle=False) as f:
-        missing = [k for k in need if k not in f.files]
-        if missing:
-            raise ValueError(f"{path} is not a relocate robot-demo dataset of experiments.translate: "
-                             f"it lacks {missing} (has {sorted(f.files)})")
-        data = {k: f[k] for k in need}
+    data = load_dataset(path, ("qpos", "observations", "actions", "rewards", "mask", "held", "target"))
     if data["qpos"].shape[-1] < OBJ_ADR + 3 or data["observations"].shape[-1] < 33:
         raise ValueError(f"{path}: qpos {data['qpos'].shape} / observations {data['observations'].shape} "
                          f"are not the relocate layout (the object at qpos[..., 30:33], palm - obj at "

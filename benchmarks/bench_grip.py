@@ -30,7 +30,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from benchmarks import print_rows, require_relocate  # noqa: E402
+from benchmarks import load_dataset, print_rows, require_relocate  # noqa: E402
 from dexmv_jax import pretrained  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
 
@@ -58,13 +58,7 @@ def demo_replays(env, path: str):
     open-loop replay (``qpos``: the state before each action)."""
     from retarget import tracking
 
-    keys = ("qpos", "qvel", "actions", "mask", "target", "held")
-    with np.load(path) as f:
-        missing = [k for k in keys if k not in f.files]
-        if missing:
-            raise ValueError(f"{path} has no {missing}: pass a robot-demo dataset of experiments.translate "
-                             f"(one holds {list(keys)})")
-        d = {k: f[k] for k in keys}
+    d = load_dataset(path, ("qpos", "qvel", "actions", "mask", "target", "held"))
     if d["actions"].shape[-1] != env.action_size:
         raise ValueError(f"{path}: {d['actions'].shape[-1]} actions per step; the env has {env.action_size}")
     sim = tracking.replay(env, d["qpos"], d["qvel"], d["actions"], d["mask"], d["target"][:, None, :])

@@ -55,9 +55,8 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 
 import numpy as np  # noqa: E402
 
-from benchmarks import print_rows, require_relocate  # noqa: E402
+from benchmarks import OBJ_ADR, print_rows, require_relocate  # noqa: E402
 
-OBJ_ADR = 30  # qpos address of the relocate object's free joint (after the 30 robot joints)
 OUTCOMES = ("lifted", "tipped", "no contact", "contact")
 COLUMNS = ("tilt at hold (deg)", "hand contacts", "palm err world (mm)", "palm err obj frame (mm)",
            "obj shift (mm)", "obj moved (mm)", "finger rmse (deg)", "3-tip gap replay (mm)", "3-tip gap ref (mm)",

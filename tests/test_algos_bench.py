@@ -179,8 +179,9 @@ def test_bench_replay_measures_the_replay_against_its_reference():
 
 
 def _carry_dataset(targets: np.ndarray, shake: float, T: int = 60) -> dict:
-    """Relocate-layout demo arrays: each object rests for 10 steps, rises 5 cm, then moves on a
-    straight line to its target (with ``shake`` m of step-to-step jitter while held)."""
+    """Relocate-layout demo arrays: each object rests for 10 steps, then moves on a straight line
+    from its start to its target over 40 steps and stays there (with ``shake`` m of jitter on
+    every step once it has left its rest)."""
     from benchmarks import bench_demo_stats as bds
 
     n = len(targets)
@@ -220,5 +221,5 @@ def test_bench_demo_stats_refuses_a_file_without_the_translation_fields(tmp_path
 
     path = tmp_path / "demos.npz"
     np.savez(path, observations=np.zeros((2, 5, 39)), actions=np.zeros((2, 5, 30)), mask=np.ones((2, 5)))
-    with pytest.raises(ValueError, match=r"lacks \['qpos', 'rewards', 'held', 'target'\]"):
+    with pytest.raises(ValueError, match=r"has no \['qpos', 'rewards', 'held', 'target'\]"):
         bds.load(str(path))
