@@ -39,6 +39,8 @@ class DemoConfig:
     by ``experiments.translate`` (used as is). ``start``, ``states`` and ``keep`` are the
     translation's settings of the same names (``experiments.translate`` module docstring):
     where the robot starts, which states the dataset holds, which demos it keeps.
+    ``limit``: train on the dataset's first ``limit`` demos only (0: all of them), for the
+    number-of-demos ablation; a dataset with fewer is an error, not a smaller run.
     """
 
     source: str = "synthetic"
@@ -49,11 +51,14 @@ class DemoConfig:
     start: str = "demo"  # demo | env
     states: str = "reference"  # reference | replay
     keep: str = "all"  # all | lifted | success
+    limit: int = 0  # demos trained on (the dataset's first ones); 0: all
 
     def __post_init__(self):
         from experiments import translate
 
         translate.check_demo_choices(self, "demos.")
+        if self.limit < 0:
+            raise ValueError(f"demos.limit must be >= 0 (0: every demo), got {self.limit}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,15 +22,40 @@ def build_env(cfg: common.ExperimentConfig):
 
 
 def obtain_demos(cfg: common.ExperimentConfig, env, directory: Path):
-    """Robot demos for the trainer (``None`` for ``trpo``).
+    """Robot demos for the trainer (``None`` for ``trpo``), the first ``demos.limit`` of them.
 
     A robot-demo ``.npz`` is used as is; human demos (synthetic or a DexMV directory) are
     translated once and cached in the run directory as ``demos.npz``.
     """
-    from algos import demos as demos_lib
-
     if cfg.algo == "trpo":
         return None
+    return limit_demos(_all_demos(cfg, env, directory), cfg.demos.limit, cfg.demos.source)
+
+
+def limit_demos(demos, limit: int, source: str = ""):
+    """The first ``limit`` demos of ``demos`` (all of them for 0).
+
+    Raises:
+      ValueError: the dataset holds fewer than ``limit`` demos.
+    """
+    if limit == 0:
+        return demos
+    if limit > demos.num_demos:
+        raise ValueError(f"demos.limit={limit} but the demos from {source or 'the dataset'} hold only "
+                         f"{demos.num_demos}; use demos.limit <= {demos.num_demos} (0: all)")
+    return dataclasses.replace(demos, **{k: getattr(demos, k)[:limit] for k in
+                                         ("observations", "actions", "mask", "rewards", "qpos")
+                                         if getattr(demos, k) is not None})
+
+
+def demo_label(cfg: common.ExperimentConfig) -> str:
+    """The demo source as results name it: ``"FILE.npz (first 40)"`` with ``demos.limit=40``."""
+    return cfg.demos.source + (f" (first {cfg.demos.limit})" if cfg.demos.limit else "")
+
+
+def _all_demos(cfg: common.ExperimentConfig, env, directory: Path):
+    from algos import demos as demos_lib
+
     source = cfg.demos.source
     if source.endswith(".npz"):
         return demos_lib.load_demos(source)
@@ -88,7 +113,7 @@ def run(cfg: common.ExperimentConfig) -> dict:
         {cfg.algo: {cfg.obj or cfg.task: common.seed_cell(common.metric_per_seed(summary, metric))}},
         [cfg.obj or cfg.task], percent=metric != "success",
         caption=f"{common.METRIC_LABELS[metric]} over {cfg.run.eval_episodes} deterministic episodes x "
-                f"{len(cfg.run.seeds)} seed(s); demos: {cfg.demos.source} ({cfg.demos.noise})",
+                f"{len(cfg.run.seeds)} seed(s); demos: {demo_label(cfg)} ({cfg.demos.noise})",
     )
     (directory / "results.md").write_text(table + "\n")
     print(table)
@@ -137,7 +162,7 @@ def evaluate_state(cfg: common.ExperimentConfig, env, state, directory: Path) ->
         "metrics": {k: float(np.mean(v)) for k, v in metric_means.items()},
         "metrics_per_seed": metric_means,
         "iterations": int(np.max(np.asarray(state.iteration))),
-        "demos": cfg.demos.source,
+        "demos": demo_label(cfg),
     }
     if cfg.run.video and cfg.run.video_episodes > 0:
         try:

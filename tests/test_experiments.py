@@ -81,6 +81,25 @@ def test_overrides_and_bad_keys():
         common.make_config("relocate", "mug", "dapg", "cpu", ["train.num_iters=25"])
 
 
+def test_demos_limit_keeps_the_first_demos_and_refuses_more_than_there_are():
+    from algos.demos import Demos
+    from experiments import runner
+
+    n, t = 5, 3
+    demos = Demos(observations=np.arange(n * t * 2, dtype=float).reshape(n, t, 2),
+                  actions=np.ones((n, t, 1)), mask=np.ones((n, t)), rewards=np.zeros((n, t)))
+    first = runner.limit_demos(demos, 2, "d.npz")
+    assert first.num_demos == 2 and first.rewards.shape == (2, t) and first.qpos is None
+    np.testing.assert_array_equal(first.observations, demos.observations[:2])
+    assert runner.limit_demos(demos, 0) is demos
+    with pytest.raises(ValueError, match=r"demos.limit=6 but the demos from d.npz hold only 5"):
+        runner.limit_demos(demos, 6, "d.npz")
+    cfg = common.make_config("relocate", "mug", "dapg", "cpu", ["demos.limit=40"])
+    assert cfg.demos.limit == 40 and runner.demo_label(cfg) == "synthetic (first 40)"
+    with pytest.raises((ValueError, ConfigError), match="demos.limit must be >= 0"):
+        common.make_config("relocate", "mug", "dapg", "cpu", ["demos.limit=-1"])
+
+
 @pytest.fixture(scope="module")
 def demo_file(tmp_path_factory):
     """Synthetic human demos translated once for every smoke run (the default demo route)."""
