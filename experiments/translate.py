@@ -106,6 +106,9 @@ class GraspConfig:
         hand is rigid on the object there, but the per-frame retargeting drifts: on a clamp
         demo the palm moved about 1 cm against the clamp within two video frames, which put a
         fingertip 8 mm inside it where the middle frame's fingertips touched it.
+      rigid_weight: with ``rigid_hold``, the share of the rigid pose a fully held frame takes
+        (1: all of it; below 1 the rest is the per-frame retargeted pose, so the held hand
+        keeps part of its motion against the object).
       contact_reach: a finger is in contact when its human fingertip is within this of the
         surface (m); the thumb and at least ``min_contacts`` fingers always are.
       min_contacts: fewest fingers in contact, thumb included.
@@ -175,6 +178,7 @@ class GraspConfig:
     hold_temporal: bool = False
     snap: bool = True
     rigid_hold: bool = True
+    rigid_weight: float = 1.0
     contact_reach: float = 0.03
     min_contacts: int = 3
     tip_gap: float = 0.0
@@ -194,6 +198,10 @@ class GraspConfig:
     grip_force: float = 10.0
     balance_grip: bool = True
     carry_weight: bool = True
+
+    def __post_init__(self):
+        if not 0.0 <= self.rigid_weight <= 1.0:
+            raise ValueError(f"grasp.rigid_weight must be within [0, 1], got {self.rigid_weight}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -974,7 +982,7 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
                 rigid = np.repeat(grip[None], on.size, 0)
                 rigid[:, :n_carry] = hold_arm(m, grip, object_pose[i, t], object_pose[i, on],
                                               out[i, on, :n_carry], robot.joints[:n_carry], robot.palm)
-                w = held[i, on, None]
+                w = gc.rigid_weight * held[i, on, None]
                 out[i, on] = np.asarray(project((1.0 - w) * out[i, on] + w * rigid))
         # before the hold (the ramp into it included, so after the grasp correction above):
         # hand geoms that would poke into the resting object are pulled back (the robot's

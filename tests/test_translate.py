@@ -224,6 +224,27 @@ def test_snap_stops_a_finger_not_in_contact_at_the_object():
     assert deepest_on_the_way(off) > 0.01
 
 
+def test_rigid_weight_blends_the_rigid_hold_with_the_retargeted_hold():
+    """:func:`_clamp_closing_case` with the clamp moved 1 cm over the last held frame (the
+    retargeted hand left where it was): the rigid hold carries the arm after it, without it the
+    arm stays, and ``rigid_weight=0.5`` takes the held frames half way between the two."""
+    import dataclasses
+
+    from experiments import translate as tr
+
+    env, q, poses, held, contacts, prims = _clamp_closing_case()
+    poses = poses.copy()
+    poses[0, 3, 0, 3] += 0.01
+    cfg = tr.default_config()
+    run = lambda **kw: tr.snap_fingertips(env.mj_model, q, poses, held, contacts, prims, dataclasses.replace(
+        cfg, grasp=dataclasses.replace(cfg.grasp, snap_workers=1, **kw)))[0, 1:]
+    rigid, free, half = run(), run(rigid_hold=False), run(rigid_weight=0.5)
+    assert np.abs(rigid[2, :6] - free[2, :6]).max() > 2e-3  # the arm follows the clamp
+    np.testing.assert_allclose(half, 0.5 * (rigid + free), atol=1e-6)
+    with pytest.raises(ValueError, match=r"rigid_weight must be within \[0, 1\]"):
+        dataclasses.replace(cfg.grasp, rigid_weight=1.5)
+
+
 def test_snap_in_worker_processes_equals_one_process():
     """16 demos (:func:`_clamp_closing_case`, each with a different object shift) snapped in 2
     spawned processes give exactly what one process gives."""
