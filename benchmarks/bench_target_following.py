@@ -2,6 +2,7 @@
 
     python -m benchmarks.bench_target_following results/relocate-mug-dapg-envreplay/policy.npz
     python -m benchmarks.bench_target_following RUN_DIR_A RUN_DIR_B --episodes 100
+    python -m benchmarks.bench_target_following POLICY --steps 700          # past the horizon
     python -m benchmarks.bench_target_following ../shared/reference/dexmv_pretrained/relocate-mug.npz \\
         --env relocate-mug                                    # DexMV's released policy
 
@@ -33,13 +34,17 @@ from dexmv_jax.evaluation import make_evaluate  # noqa: E402
 from experiments import evaluate as evaluate_lib  # noqa: E402
 
 
-def final_positions(env, params: dict, episodes: int, seed: int):
-    """``(object [B, 3], target [B, 3], lift [B], success [B])`` at the last step."""
-    evaluate = make_evaluate(env, lambda obs: pretrained.mean_action(params, obs), episodes, with_state=True)
+def final_positions(env, params: dict, episodes: int, seed: int, steps: int | None = None):
+    """``(object [B, 3], target [B, 3], lift [B], success [B], success at the horizon [B])``
+    after ``steps`` steps (default: the env's horizon)."""
+    evaluate = make_evaluate(env, lambda obs: pretrained.mean_action(params, obs), episodes,
+                             steps=steps, report_at=(env.horizon,), with_state=True)
     metrics, state = evaluate(jax.random.PRNGKey(seed))
     # The relocate observation ends with obj - target; the target is the scene's mocap body.
     target = state.physics.mocap_pos[:, 0, :]
-    return tuple(np.asarray(x) for x in (state.obs[:, -3:] + target, target, metrics["lift"], metrics["success"]))
+    at_horizon = metrics.get(f"success@{env.horizon}", metrics["success"])
+    return tuple(np.asarray(x) for x in (state.obs[:, -3:] + target, target, metrics["lift"],
+                                         metrics["success"], at_horizon))
 
 
 def following(obj: np.ndarray, target: np.ndarray, lift: np.ndarray, success: np.ndarray,
@@ -66,14 +71,23 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--lift", type=float, default=0.05, help="final lift (m) counted as lifted")
     p.add_argument("--env", help="env name, for policy files that name none (DexMV's released ones)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="episode length (default the env's horizon); longer ones tell a slow carry "
+                        "from one that stops short (success at the horizon is reported too)")
     args = p.parse_args(argv)
+    if args.steps is not None and args.steps < 1:
+        p.error(f"--steps must be >= 1, got {args.steps}")
     rows = {}
     for path in args.policies:
         params, name, env = evaluate_lib.resolve_policy(path, None, args.env)
         require_relocate(name, path)
-        rows[path] = following(*final_positions(env, params, args.episodes, args.seed), args.lift)
+        *final, at_horizon = final_positions(env, params, args.episodes, args.seed, args.steps)
+        rows[path] = following(*final, args.lift)
+        if args.steps is not None and args.steps != env.horizon:
+            rows[path] = {f"success at step {env.horizon}": float(at_horizon.mean()), **rows[path]}
     print_rows("policy", rows)
-    print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}; slopes and "
+    print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}"
+          f"{f', {args.steps} steps' if args.steps else ''}; slopes and "
           f"correlations over the episodes whose object ends lifted > {args.lift} m)")
     return rows
 
