@@ -83,7 +83,7 @@ def main(argv=None) -> dict:
         require_relocate(name, path)
         *final, at_horizon = final_positions(env, params, args.episodes, args.seed, args.steps)
         rows[path] = following(*final, args.lift)
-        if args.steps is not None and args.steps != env.horizon:
+        if args.steps is not None and args.steps > env.horizon:
             rows[path] = {f"success at step {env.horizon}": float(at_horizon.mean()), **rows[path]}
     print_rows("policy", rows)
     print(f"({args.episodes} deterministic episodes per policy, seed {args.seed}"
