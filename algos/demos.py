@@ -15,12 +15,13 @@ flattened arrays in their compiled program.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
 
 REQUIRED = ("observations", "actions", "mask")
+ARRAYS = REQUIRED + ("rewards", "qpos")  # the per-demo arrays, each [N, T, ...]
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,11 @@ class Demos:
     def num_steps(self) -> int:
         """Valid steps over all demos."""
         return int(self.mask.sum())
+
+    def first(self, k: int) -> "Demos":
+        """The first ``k`` demos (every per-demo array cut to ``[k, T, ...]``)."""
+        return replace(self, **{name: getattr(self, name)[:k] for name in ARRAYS
+                                if getattr(self, name) is not None})
 
 
 @dataclass(frozen=True)
@@ -73,7 +79,7 @@ def as_demos(data: Demos | Mapping[str, Any], source: str = "") -> Demos:
         step holds a NaN/inf.
     """
     if isinstance(data, Demos):
-        data = {k: getattr(data, k) for k in ("observations", "actions", "mask", "rewards", "qpos", "version")}
+        data = {k: getattr(data, k) for k in ARRAYS + ("version",)}
     missing = [k for k in REQUIRED if k not in data or data[k] is None]
     if missing:
         have = sorted(k for k in data if data[k] is not None)
@@ -132,7 +138,7 @@ def load_demos(path: str | os.PathLike) -> Demos:
 def save_demos(path: str | os.PathLike, demos: Demos | Mapping[str, Any]) -> None:
     """Writes demos in the format :func:`load_demos` reads (validated first)."""
     demos = as_demos(demos)
-    arrays = {k: getattr(demos, k) for k in ("observations", "actions", "mask", "rewards", "qpos")}
+    arrays = {k: getattr(demos, k) for k in ARRAYS}
     arrays = {k: v for k, v in arrays.items() if v is not None}
     if demos.version is not None:
         arrays["version"] = np.asarray(demos.version)

@@ -43,9 +43,7 @@ def limit_demos(demos, limit: int, source: str = ""):
     if limit > demos.num_demos:
         raise ValueError(f"demos.limit={limit} but the demos from {source or 'the dataset'} hold only "
                          f"{demos.num_demos}; use demos.limit <= {demos.num_demos} (0: all)")
-    return dataclasses.replace(demos, **{k: getattr(demos, k)[:limit] for k in
-                                         ("observations", "actions", "mask", "rewards", "qpos")
-                                         if getattr(demos, k) is not None})
+    return demos.first(limit)
 
 
 def demo_label(cfg: common.ExperimentConfig) -> str:
