@@ -133,6 +133,14 @@ class GraspConfig:
       snap_iters: Levenberg-Marquardt iterations per frame of the clearing before the hold.
       clear_passes: passes of that clearing (each solves the frames still penetrating after
         the previous pass's smoothing).
+      clear_exact_passes: passes after those whose corrections are not smoothed. Smoothing
+        keeps a fifth of an isolated frame's correction, so a lone frame the retargeting put
+        deep inside the object is only partly cleared by the smoothed passes (the clamp's 8
+        worst-tracked demos: 47 video frames left 3-16 mm inside; after one exact pass 3, the
+        deepest 10 mm, where the solve from that start ends in a local minimum); a reference
+        through the object cannot be tracked, and a simulated finger that meets the object
+        there can be caught on its wrong side for the rest of the demo (100 clamp demos:
+        finger RMSE 0.050 -> 0.049 rad; BENCHMARKS.md, "validation gates").
       approach_margin: with ``clear_hand``, outside the hold and its ramps the hand geoms
         other than the fingertips keep this distance (m) from everything that is not the hand
         (the resting object, the table, a static mug): the replayed arm tracks its reference
@@ -189,6 +197,7 @@ class GraspConfig:
     clear_self: bool = True
     snap_iters: int = 20
     clear_passes: int = 3
+    clear_exact_passes: int = 1
     approach_margin: float = 0.008
     grasp_iters: int = 100
     close_path: bool = True
@@ -988,9 +997,11 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
         # hand geoms that would poke into the resting object are pulled back (the robot's
         # longer fingers reach past the human ones during the approach). Smoothing keeps a
         # fifth of an isolated frame's correction, so frames still penetrating are solved again
-        # from the smoothed poses, up to ``clear_passes`` times.
+        # from the smoothed poses, up to ``clear_passes`` times, then ``clear_exact_passes``
+        # times without the smoothing for the frames left.
         before = np.flatnonzero(held[i] < 1.0)
-        for _ in range(gc.clear_passes if before.size else 0):
+        passes = gc.clear_passes + gc.clear_exact_passes
+        for p in range(passes if before.size else 0):
             fix = np.zeros_like(q[i])
             for t in before:
                 margin = gc.approach_margin if held[i, t] <= 0 else 0.0  # not in the ramps
@@ -998,7 +1009,8 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
                                margin) - out[i, t]
             if not fix.any():
                 break
-            fix = np.stack([np.convolve(fix[:, j], k)[2:2 + fix.shape[0]] for j in range(fix.shape[1])], -1)
+            if p < gc.clear_passes:
+                fix = np.stack([np.convolve(fix[:, j], k)[2:2 + fix.shape[0]] for j in range(fix.shape[1])], -1)
             fix[held[i] >= 1.0] = 0.0
             out[i] = np.asarray(project(out[i] + fix))
     return out

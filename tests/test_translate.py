@@ -131,6 +131,46 @@ def test_clearing_parts_overlapping_fingers():
     assert deepest_self_contact(tr.snap_fingertips(m, qs, *args, off)[0, T // 2]) < -0.005
 
 
+def test_exact_pass_clears_an_isolated_penetrating_frame():
+    """One frame whose fingers overlap among clean ones: the smoothed passes keep a fifth of
+    its correction each, so only the unsmoothed pass (``clear_exact_passes``) clears it."""
+    import dataclasses
+
+    import mujoco
+    from experiments import translate as tr
+
+    env = _env("mug")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    robot = m.body_rootid[m.jnt_bodyid[0]]
+
+    def deepest_self_contact(q30):
+        d.qpos[:] = m.qpos0
+        d.qpos[:30] = q30
+        mujoco.mj_forward(m, d)
+        return min((c.dist for c in d.contact[:d.ncon]
+                    if m.body_rootid[m.geom_bodyid[c.geom1]] == robot == m.body_rootid[m.geom_bodyid[c.geom2]]),
+                   default=1.0)
+
+    q = np.asarray(m.qpos0[:30], np.float64).copy()
+    T = 9
+    qs = np.tile(q, (1, T, 1))
+    for name, value in (("LFJ3", 0.44), ("LFJ2", 0.8), ("RFJ2", 0.8)):  # frame 4 only: little onto ring
+        qs[0, T // 2, m.joint(name).id] = value
+    assert deepest_self_contact(qs[0, T // 2]) < -0.005
+    pose = np.tile(np.eye(4), (1, T, 1, 1))
+    pose[..., :3, 3] = m.qpos0[30:33]  # the mug at rest, away from the hand
+    args = (pose, np.zeros((1, T)), np.zeros((1, 5), bool), tr._collision_primitives(env, "mug"))
+    cfg = tr.default_config()
+    assert cfg.grasp.clear_exact_passes >= 1
+    run = lambda **kw: tr.snap_fingertips(m, qs, *args, dataclasses.replace(
+        cfg, grasp=dataclasses.replace(cfg.grasp, snap_workers=1, **kw)))[0]
+    cleared = run()
+    assert min(deepest_self_contact(c) for c in cleared) > -cfg.grasp.penetration_tol - 5e-4
+    smoothed_only = run(clear_exact_passes=0)
+    assert deepest_self_contact(smoothed_only[T // 2]) < -cfg.grasp.penetration_tol - 1e-3
+
+
 def test_snap_reopens_a_finger_left_inside_the_object():
     """A retargeted grip (synthetic mustard-bottle demo 70 of 100, seed 0, its middle held
     frame) whose little finger is curled into the bottle: solved from there, its distal
