@@ -95,19 +95,19 @@ def test_object_aware_steps_put_fingertips_on_the_object():
     assert with_steps["hold_max_penetration_m"] <= GATES["penetration"]["mug"], with_steps
 
 
-def test_clearing_parts_overlapping_fingers():
-    """Retargeted fingers that overlap (the larger robot hand on a human pose) are parted."""
-    import dataclasses
+# the little finger bent onto the ring finger: hand geoms 8 mm inside each other
+_LITTLE_ON_RING = (("LFJ3", 0.44), ("LFJ2", 0.8), ("RFJ2", 0.8))
 
+
+def _self_contact_depth(m):
+    """``depth(q30)``: the signed distance (m, < 0 inside) of the deepest contact between two
+    hand geoms at the arm and hand joints ``q30``, the rest of the model at ``qpos0``."""
     import mujoco
-    from experiments import translate as tr
 
-    env, _, _ = _translate("mug")
-    m = env.mj_model
     d = mujoco.MjData(m)
     robot = m.body_rootid[m.jnt_bodyid[0]]
 
-    def deepest_self_contact(q30):
+    def depth(q30):
         d.qpos[:] = m.qpos0
         d.qpos[:30] = q30
         mujoco.mj_forward(m, d)
@@ -115,8 +115,20 @@ def test_clearing_parts_overlapping_fingers():
                     if m.body_rootid[m.geom_bodyid[c.geom1]] == robot == m.body_rootid[m.geom_bodyid[c.geom2]]),
                    default=1.0)
 
+    return depth
+
+
+def test_clearing_parts_overlapping_fingers():
+    """Retargeted fingers that overlap (the larger robot hand on a human pose) are parted."""
+    import dataclasses
+
+    from experiments import translate as tr
+
+    env, _, _ = _translate("mug")
+    m = env.mj_model
+    deepest_self_contact = _self_contact_depth(m)
     q = np.asarray(m.qpos0[:30], np.float64).copy()
-    for name, value in (("LFJ3", 0.44), ("LFJ2", 0.8), ("RFJ2", 0.8)):  # little finger bent onto the ring
+    for name, value in _LITTLE_ON_RING:
         q[m.joint(name).id] = value
     assert deepest_self_contact(q) < -0.005
     T = 9  # frames before any hold: the clearing path
@@ -136,26 +148,14 @@ def test_exact_pass_clears_an_isolated_penetrating_frame():
     its correction each, so only the unsmoothed pass (``clear_exact_passes``) clears it."""
     import dataclasses
 
-    import mujoco
     from experiments import translate as tr
 
     env = _env("mug")
     m = env.mj_model
-    d = mujoco.MjData(m)
-    robot = m.body_rootid[m.jnt_bodyid[0]]
-
-    def deepest_self_contact(q30):
-        d.qpos[:] = m.qpos0
-        d.qpos[:30] = q30
-        mujoco.mj_forward(m, d)
-        return min((c.dist for c in d.contact[:d.ncon]
-                    if m.body_rootid[m.geom_bodyid[c.geom1]] == robot == m.body_rootid[m.geom_bodyid[c.geom2]]),
-                   default=1.0)
-
-    q = np.asarray(m.qpos0[:30], np.float64).copy()
+    deepest_self_contact = _self_contact_depth(m)
     T = 9
-    qs = np.tile(q, (1, T, 1))
-    for name, value in (("LFJ3", 0.44), ("LFJ2", 0.8), ("RFJ2", 0.8)):  # frame 4 only: little onto ring
+    qs = np.tile(np.asarray(m.qpos0[:30], np.float64), (1, T, 1))
+    for name, value in _LITTLE_ON_RING:  # the middle frame only
         qs[0, T // 2, m.joint(name).id] = value
     assert deepest_self_contact(qs[0, T // 2]) < -0.005
     pose = np.tile(np.eye(4), (1, T, 1, 1))
@@ -579,8 +579,10 @@ def test_pour_and_place_demos_translate(task):
     env = envs.make(task)
     # pour runs the defaults; with the grasp snap's rigid hold neither of the 2 place-inside
     # demos' replays lifts the banana, so those are translated without it (on 10 demos it lifts
-    # 3 against 5 without it, BENCHMARKS.md; relocate gains from it)
-    cfg = config_lib.apply_overrides(tr.default_config(), ["grasp.rigid_hold=false"] if task == "place_inside" else [])
+    # 3 against 5 without it, BENCHMARKS.md; relocate gains from it), and without the
+    # clearing's unsmoothed pass, with which neither of the 2 lifts it either
+    place = ["grasp.rigid_hold=false", "grasp.clear_exact_passes=0"]
+    cfg = config_lib.apply_overrides(tr.default_config(), place if task == "place_inside" else [])
     ds, s = tr.translate(task, None, "synthetic", env=env, num=2, seed=0, cfg=cfg)
     H = env.horizon
     assert ds["observations"].shape == (2, H, 43) and ds["actions"].shape == (2, H, 30)
