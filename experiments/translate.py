@@ -150,6 +150,15 @@ class GraspConfig:
         0.044 rad (a thumb phalanx of the replayed hand caught on the resting clamp and held
         the thumb 0.3-0.8 rad off its grip), can 0.048 -> 0.040, mug 0.042 -> 0.038; replay
         lift mug 71 -> 67 %, can 61 -> 57 %, clamp 51 -> 55 %; 10 mm: clamp 0.050.
+      ramp_margin: with ``clear_hand``, the margin (m, at most ``approach_margin``) the finger
+        geoms keep from the object (the fingertips' distal geoms excepted) and the table in the
+        ramps of the hold, fading linearly from this where the hold weight is 0 to none where
+        it is 1; the palm keeps none there. 0, the default: no margin in the ramps. A finger whose reference
+        closes onto the object along its surface is caught on it in the replay (a clamp
+        demo: the thumb's middle phalanx met the clamp at the ramp's start and held THJ4
+        0.7 rad off its grip for the rest of the hold). 8 mm against 0, 100 demos (seed 0):
+        clamp finger RMSE 0.049 -> 0.043 rad with replay lift 64 -> 58 %, but the sugar
+        box's lift 54 -> 47 %, under its 50 % target (BENCHMARKS.md, "validation gates").
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
       close_path: with ``snap``, a finger not in contact whose grip can only be reached
@@ -199,6 +208,7 @@ class GraspConfig:
     clear_passes: int = 3
     clear_exact_passes: int = 1
     approach_margin: float = 0.008
+    ramp_margin: float = 0.0
     grasp_iters: int = 100
     close_path: bool = True
     snap_workers: int = 0
@@ -211,6 +221,9 @@ class GraspConfig:
     def __post_init__(self):
         if not 0.0 <= self.rigid_weight <= 1.0:
             raise ValueError(f"grasp.rigid_weight must be within [0, 1], got {self.rigid_weight}")
+        if not 0.0 <= self.ramp_margin <= self.approach_margin:
+            raise ValueError(f"grasp.ramp_margin must be within [0, grasp.approach_margin="
+                             f"{self.approach_margin}], got {self.ramp_margin}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -766,11 +779,12 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
     m_approach = copy.deepcopy(m)
     m_approach.geom_margin[robot_geom] = gc.approach_margin
 
-    def hand_contacts(margin):
+    def hand_contacts(margin, fingers_only=False):
         """Penetrating contacts of hand geoms with anything else and (``clear_self``) with each
         other (the fingertips' distal geoms against the object only beyond the tolerance,
-        never the margin): ``(depth residual [K], contacts)``; ``contacts`` is what
-        :func:`contact_rows` needs for their Jacobian, in the same state of ``d``."""
+        never the margin; with ``fingers_only`` the palm and the arm neither): ``(depth
+        residual [K], contacts)``; ``contacts`` is what :func:`contact_rows` needs for their
+        Jacobian, in the same state of ``d``."""
         if not gc.clear_hand:
             return np.zeros(0), None
         mujoco.mj_collision(m_approach if margin > 0 else m, d)
@@ -788,6 +802,9 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
         tip_on_object = (tip_body[b1] & (b2 == object_body)) | (tip_body[b2] & (b1 == object_body))
         # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
         bound = np.where(both | (margin <= 0) | tip_on_object, -gc.penetration_tol, margin)
+        if fingers_only:
+            palm = np.where(hand1, body_finger[b1], body_finger[b2]) < 0
+            bound = np.where(palm, -gc.penetration_tol, bound)
         hit = np.flatnonzero((hand1 | hand2) & (con.dist < bound) & (gc.clear_self | ~both))
         if not hit.size:
             return np.zeros(0), None
@@ -814,7 +831,7 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
 
     site_jac = np.zeros((len(sites), 3, m.nv))
 
-    def solve(qt, pose, want_contact, move, iters, margin=0.0):
+    def solve(qt, pose, want_contact, move, iters, margin=0.0, fingers_only=False):
         """LM on the free variables ``move`` for one frame; returns the corrected joints."""
         R, p = pose[:3, :3], pose[:3, 3]
         _set_object(m, d, pose, object_joint)
@@ -829,7 +846,7 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
             tips = d.site_xpos[sites]
             sdf, n = _sdf_and_normal((tips - p) @ R, prims)
             r = np.where(want_contact, sdf - tip_target, np.minimum(sdf - gc.clear_offset, 0.0))
-            rc, found = hand_contacts(margin)
+            rc, found = hand_contacts(margin, fingers_only)
             r = np.concatenate([r, rc])
             return r, r @ r + np.sum(reg * (z - z0) ** 2), (n @ R.T, found)
 
@@ -1004,9 +1021,12 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
         for p in range(passes if before.size else 0):
             fix = np.zeros_like(q[i])
             for t in before:
-                margin = gc.approach_margin if held[i, t] <= 0 else 0.0  # not in the ramps
+                if held[i, t] <= 0:
+                    margin, fingers_only = gc.approach_margin, False
+                else:  # in the ramps only the fingers keep a margin, fading out into the hold
+                    margin, fingers_only = gc.ramp_margin * (1.0 - held[i, t]), True
                 fix[t] = solve(out[i, t], object_pose[i, t], no_contact, pre_vars, gc.snap_iters,
-                               margin) - out[i, t]
+                               margin, fingers_only) - out[i, t]
             if not fix.any():
                 break
             if p < gc.clear_passes:

@@ -171,6 +171,50 @@ def test_exact_pass_clears_an_isolated_penetrating_frame():
     assert deepest_self_contact(smoothed_only[T // 2]) < -cfg.grasp.penetration_tol - 1e-3
 
 
+def test_ramp_margin_keeps_the_fingers_off_the_object_in_the_ramp():
+    """A ramp frame (hold weight 0.25) with the thumb's proximal phalanx 2 mm above the mug:
+    the clearing leaves it there by default, and ``ramp_margin`` lifts the fingers to its
+    faded margin (8 mm x 0.75) while the palm may stay closer."""
+    import dataclasses
+
+    import mujoco
+    from experiments import translate as tr
+
+    env = _env("mug")
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    robot = m.body_rootid[m.jnt_bodyid[0]]
+    hand = np.flatnonzero((m.body_rootid[m.geom_bodyid] == robot) & tr._collides(m))
+    mug = np.flatnonzero((m.geom_bodyid == m.body("object").id) & tr._collides(m))
+    fingers = [g for g in hand if m.body(m.geom_bodyid[g]).name[:2] in ("ff", "mf", "rf", "lf", "th")]
+
+    def gap(q30, pose, geoms):
+        d.qpos[:] = m.qpos0
+        d.qpos[:30] = q30
+        tr._set_object(m, d, pose, "object_joint")
+        mujoco.mj_kinematics(m, d)
+        return min(mujoco.mj_geomDistance(m, d, int(a), int(b), 0.05, None) for a in geoms for b in mug)
+
+    q = np.asarray(m.qpos0[:30], np.float64)
+    pose = np.eye(4)
+    pose[:3, 3] = (-0.02, -0.19, 0.10)  # the mug under the thumb, below the open hand
+    lo, hi = 0.10, 0.15
+    for _ in range(30):  # the height that puts the nearest hand geom 2 mm from the mug
+        pose[2, 3] = 0.5 * (lo + hi)
+        lo, hi = (pose[2, 3], hi) if gap(q, pose, hand) > 0.002 else (lo, pose[2, 3])
+    assert abs(gap(q, pose, fingers) - 0.002) < 1e-4  # the nearest geom is a finger's
+    T = 5
+    args = (np.tile(pose, (1, T, 1, 1)), np.full((1, T), 0.25), np.zeros((1, 5), bool),
+            tr._collision_primitives(env, "mug"))
+    cfg = tr.default_config()
+    assert cfg.grasp.ramp_margin == 0.0
+    run = lambda **kw: tr.snap_fingertips(m, np.tile(q, (1, T, 1)), *args, dataclasses.replace(
+        cfg, grasp=dataclasses.replace(cfg.grasp, snap_workers=1, **kw)))[0, T // 2]
+    np.testing.assert_allclose(run(), q, atol=1e-9)  # nothing penetrates: left as it is
+    lifted = run(ramp_margin=0.008)
+    assert gap(lifted, pose, fingers) > 0.75 * 0.008 - 5e-4
+
+
 def test_snap_reopens_a_finger_left_inside_the_object():
     """A retargeted grip (synthetic mustard-bottle demo 70 of 100, seed 0, its middle held
     frame) whose little finger is curled into the bottle: solved from there, its distal
