@@ -153,10 +153,10 @@ class GraspConfig:
       ramp_margin: with ``clear_hand``, the margin (m, at most ``approach_margin``) the finger
         geoms keep from the object (the fingertips' distal geoms excepted) and the table in the
         ramps of the hold, fading linearly from this where the hold weight is 0 to none where
-        it is 1; the palm keeps none there. 0, the default: no margin in the ramps. A finger whose reference
-        closes onto the object along its surface is caught on it in the replay (a clamp
-        demo: the thumb's middle phalanx met the clamp at the ramp's start and held THJ4
-        0.7 rad off its grip for the rest of the hold). 8 mm against 0, 100 demos (seed 0):
+        it is 1; the palm keeps none there. 0, the default: no margin in the ramps. A finger
+        whose reference closes onto the object along its surface is caught on it in the
+        replay (a clamp demo: the thumb's phalanges met the clamp at the ramp's start and
+        held THJ4 0.8 rad off its grip for the rest of the hold). 8 mm against 0, 100 demos (seed 0):
         clamp finger RMSE 0.049 -> 0.043 rad with replay lift 64 -> 58 %, but the sugar
         box's lift 54 -> 47 %, under its 50 % target (BENCHMARKS.md, "validation gates").
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it

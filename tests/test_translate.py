@@ -174,7 +174,7 @@ def test_exact_pass_clears_an_isolated_penetrating_frame():
 def test_ramp_margin_keeps_the_fingers_off_the_object_in_the_ramp():
     """A ramp frame (hold weight 0.25) with the thumb's proximal phalanx 2 mm above the mug:
     the clearing leaves it there by default, and ``ramp_margin`` lifts the fingers to its
-    faded margin (8 mm x 0.75) while the palm may stay closer."""
+    faded margin (8 mm x 0.75)."""
     import dataclasses
 
     import mujoco
