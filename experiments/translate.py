@@ -156,9 +156,9 @@ class GraspConfig:
         it is 1; the palm keeps none there. 0, the default: no margin in the ramps. A finger
         whose reference closes onto the object along its surface is caught on it in the
         replay (a clamp demo: the thumb's phalanges met the clamp at the ramp's start and
-        held THJ4 0.8 rad off its grip for the rest of the hold). 8 mm against 0, 100 demos (seed 0):
-        clamp finger RMSE 0.049 -> 0.043 rad with replay lift 64 -> 58 %, but the sugar
-        box's lift 54 -> 47 %, under its 50 % target (BENCHMARKS.md, "validation gates").
+        held THJ4 0.8 rad off its grip for the rest of the hold). 8 mm against 0, 100 demos
+        (seed 0): clamp finger RMSE 0.049 -> 0.043 rad with replay lift 64 -> 58 %, but the
+        sugar box's lift 54 -> 47 %, under its 50 % target (BENCHMARKS.md, "validation gates").
       grasp_iters: Levenberg-Marquardt iterations of the grasp snap (one frame per demo, so it
         can afford to converge: the contacts with the object make it the slower problem).
       close_path: with ``snap``, a finger not in contact whose grip can only be reached
@@ -802,7 +802,7 @@ def _snap_demos(m, q: np.ndarray, object_pose: np.ndarray, held: np.ndarray, con
         tip_on_object = (tip_body[b1] & (b2 == object_body)) | (tip_body[b2] & (b1 == object_body))
         # hand against the world keeps ``margin`` (or may penetrate by the tolerance)
         bound = np.where(both | (margin <= 0) | tip_on_object, -gc.penetration_tol, margin)
-        if fingers_only:
+        if fingers_only and margin > 0:  # at no margin every bound is the tolerance already
             palm = np.where(hand1, body_finger[b1], body_finger[b2]) < 0
             bound = np.where(palm, -gc.penetration_tol, bound)
         hit = np.flatnonzero((hand1 | hand2) & (con.dist < bound) & (gc.clear_self | ~both))
